@@ -1,0 +1,60 @@
+# DriveGuard: every user-facing target first makes sure the environment exists.
+# `make setup` builds it (a .venv from pyproject.toml, plus system libraries for headless
+# rendering) and nothing else; it is quick when nothing changed.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+TOWNS ?= 5
+SEED  ?= 0
+DATA  ?= data/cl
+
+.DEFAULT_GOAL := help
+.PHONY: help setup system-deps towns dataset train eval view bench test test-all lint clean distclean
+
+help:
+	@echo "make dataset TOWNS=5   build the CL dataset into $(DATA) (towns now; episodes: not built yet)"
+	@echo "make towns TOWNS=5     build only the SUMO towns into $(DATA)/towns"
+	@echo "make test              run the test suite (sets itself up)"
+	@echo "make test-all          the test suite including slow tests"
+	@echo "make lint              ruff"
+	@echo "make train|eval|view|bench   not built yet (see README, Status)"
+	@echo "make setup             build the environment only"
+
+setup: $(STAMP) system-deps
+
+# Rebuilt only when pyproject.toml changes.
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+system-deps:
+	@bash tools/system-deps.sh
+
+towns: setup
+	$(BIN)/simdata towns --towns $(TOWNS) --seed $(SEED) --out $(DATA)/towns
+
+dataset: towns
+	@echo "dataset: towns are built in $(DATA)/towns; rendering episodes is not built yet."
+
+train eval view bench: setup
+	@echo "make $@: not built yet; see README.md, Status." >&2; exit 1
+
+test: setup
+	$(BIN)/python -m pytest
+
+test-all: setup
+	$(BIN)/python -m pytest -m ""
+
+lint: setup
+	$(BIN)/ruff check simdata driveguard towns tests
+
+clean:
+	rm -rf .pytest_cache .ruff_cache build *.egg-info
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)

@@ -1,0 +1,1 @@
+"""DriveGuard: restoring attacked camera frames with spatio-temporal autoencoders."""

@@ -1,0 +1,1 @@
+"""Town recipes: one TOML file per style."""
