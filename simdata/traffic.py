@@ -1,0 +1,295 @@
+"""Runs a town's traffic in SUMO (through libsumo) and gives per-step snapshots.
+
+This is the only module that imports libsumo. A snapshot holds every vehicle as a 3D box
+(centre, not SUMO's front bumper), every person, and the state of every traffic-light link.
+An ego vehicle can be inserted or chosen; it is kept driving for as long as the simulation
+runs: given a new destination before its route ends, and re-routed when stuck.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+
+from simdata.network import read_network
+from simdata.towns import NET_FILE, SUMOCFG_FILE, read_town
+
+# SUMO's signal bits (TraCI VEH_SIGNAL_*).
+SIGNAL_BLINKER_RIGHT = 1 << 0
+SIGNAL_BLINKER_LEFT = 1 << 1
+SIGNAL_BRAKELIGHT = 1 << 3
+
+EGO_ID = "ego"
+_STUCK_AFTER_S = 20.0
+_ROUTE_LOOKAHEAD = 3  # give a new destination when this few edges remain
+
+
+def _import_libsumo():
+    try:
+        import libsumo  # noqa: PLC0415 - the one place that loads it
+    except ImportError as err:
+        raise ImportError("libsumo is not installed; run `make setup`, or "
+                          "`pip install libsumo==1.28.0` in the active environment") from err
+    return libsumo
+
+
+def yaw_from_sumo_angle(angle_deg: float) -> float:
+    """SUMO's compass angle (0 = north, clockwise) to a yaw in radians (0 = east, CCW)."""
+    return math.radians(90.0 - angle_deg)
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """A vehicle as a 3D box standing on the road (z = 0 is the road surface)."""
+
+    id: str
+    # the vType id: passenger | van | bus | truck (or an imported type)
+    type: str
+    vclass: str
+    # box centre (x, y, z) [m]
+    center: tuple[float, float, float]
+    # heading [rad], 0 = east, counter-clockwise
+    yaw_rad: float
+    length_m: float
+    width_m: float
+    height_m: float
+    speed_mps: float
+    # SUMO's signal bit field
+    signals: int
+
+    @property
+    def braking(self) -> bool:
+        return bool(self.signals & SIGNAL_BRAKELIGHT)
+
+    @property
+    def blinker_left(self) -> bool:
+        return bool(self.signals & SIGNAL_BLINKER_LEFT)
+
+    @property
+    def blinker_right(self) -> bool:
+        return bool(self.signals & SIGNAL_BLINKER_RIGHT)
+
+
+@dataclass(frozen=True)
+class PersonState:
+    """A pedestrian standing or walking."""
+
+    id: str
+    # position on the ground (x, y) [m]
+    position: tuple[float, float]
+    # heading [rad], 0 = east, counter-clockwise
+    yaw_rad: float
+    speed_mps: float
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything that moves, at one simulation time."""
+
+    time_s: float
+    vehicles: tuple[VehicleState, ...]
+    persons: tuple[PersonState, ...]
+    # traffic-light id -> state string; character i is link i (r, y, g, G, ...)
+    lights: dict[str, str]
+    ego: VehicleState | None
+
+
+class Simulation:
+    """One town's traffic. Only one can run per process (libsumo is a singleton).
+
+    Use as a context manager, or call close():
+
+        with Simulation(town_dir, seed=1, warmup_s=60) as sim:
+            sim.add_ego()
+            for _ in range(100):
+                snap = sim.step()
+    """
+
+    _active: Simulation | None = None
+
+    def __init__(self, town_dir: str | Path, *, seed: int = 0, step_length_s: float = 0.1,
+                 warmup_s: float = 0.0) -> None:
+        if not step_length_s > 0:
+            raise ValueError(f"step_length_s must be positive, got {step_length_s}")
+        if warmup_s < 0:
+            raise ValueError(f"warmup_s must be >= 0, got {warmup_s}")
+        town_dir = Path(town_dir)
+        read_town(town_dir)  # raises with a hint if this is not a built town
+        for name in (SUMOCFG_FILE, NET_FILE):
+            if not (town_dir / name).is_file():
+                raise FileNotFoundError(f"town folder {town_dir} lacks {name}; rebuild it with "
+                                        "`simdata towns`")
+        if Simulation._active is not None:
+            raise RuntimeError("a Simulation is already running in this process (libsumo allows "
+                               "one); close it first")
+        self.town_dir = town_dir
+        self.step_length_s = step_length_s
+        self.network = read_network(town_dir / NET_FILE)
+        self._rng = np.random.default_rng(seed)
+        self._sumo = _import_libsumo()
+        self._static: dict[str, tuple[str, str, float, float, float]] = {}
+        self._ego: str | None = None
+        self._ego_still_s = 0.0
+        self._sumo.start(["sumo", "-c", str(town_dir / SUMOCFG_FILE), "--seed", str(seed),
+                          "--step-length", f"{step_length_s}", "--no-step-log", "true",
+                          "--no-warnings", "true", "--collision.action", "warn"])
+        Simulation._active = self
+        self._lights = tuple(self._sumo.trafficlight.getIDList())
+        n_warm = int(round(warmup_s / step_length_s))
+        for _ in range(n_warm):
+            self._sumo.simulationStep()
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop SUMO. Safe to call twice."""
+        if Simulation._active is self:
+            self._sumo.close()
+            Simulation._active = None
+
+    def __enter__(self) -> Simulation:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def _require_open(self) -> None:
+        if Simulation._active is not self:
+            raise RuntimeError("this Simulation is closed")
+
+    # -- ego -------------------------------------------------------------------------------
+    @property
+    def ego_id(self) -> str | None:
+        return self._ego
+
+    def _ego_edges(self) -> list[str]:
+        """Normal edges long enough to start on, with a lane that passenger cars may use."""
+        edges = []
+        for edge in self.network.road_edges():
+            lanes = [self.network.lanes[lane] for lane in edge.lanes]
+            if any(lane.allows("passenger") for lane in lanes) and \
+                    max(lane.length_m for lane in lanes) > 30.0:
+                edges.append(edge.id)
+        return sorted(edges)
+
+    def add_ego(self, vehicle_id: str = EGO_ID, *, edge: str | None = None,
+                type_id: str = "passenger", max_wait_s: float = 30.0) -> str:
+        """Insert an ego car (on `edge`, or a random one) and step until it is on the road."""
+        self._require_open()
+        candidates = self._ego_edges()
+        if not candidates:
+            raise RuntimeError(f"town {self.town_dir} has no road where an ego car can start")
+        if edge is not None and edge not in candidates:
+            raise ValueError(f"edge {edge!r} cannot take an ego car; pick one of the town's "
+                             "road edges longer than 30 m")
+        order = [edge] if edge else [candidates[i] for i in self._rng.permutation(len(candidates))]
+        for start in order[:10]:
+            route_id = f"{vehicle_id}.route.{start}"
+            self._sumo.route.add(route_id, [start])
+            self._sumo.vehicle.add(vehicle_id, route_id, typeID=type_id, depart="now",
+                                   departLane="best", departPos="base", departSpeed="0")
+            self._ego = vehicle_id
+            if not self._new_destination():
+                self._sumo.vehicle.remove(vehicle_id)
+                self._ego = None
+                continue
+            for _ in range(int(max_wait_s / self.step_length_s)):
+                self._sumo.simulationStep()
+                if vehicle_id in self._sumo.vehicle.getIDList():
+                    self._ego_still_s = 0.0
+                    return vehicle_id
+            self._sumo.vehicle.remove(vehicle_id)
+            self._ego = None
+        raise RuntimeError(f"could not insert the ego car in {self.town_dir} within {max_wait_s} s")
+
+    def choose_ego(self, vehicle_id: str) -> str:
+        """Make a vehicle already driving in the simulation the ego."""
+        self._require_open()
+        if vehicle_id not in self._sumo.vehicle.getIDList():
+            raise ValueError(f"vehicle {vehicle_id!r} is not in the simulation at "
+                             f"t={self._sumo.simulation.getTime():.1f} s")
+        self._ego = vehicle_id
+        self._ego_still_s = 0.0
+        return vehicle_id
+
+    def _new_destination(self) -> bool:
+        """Send the ego to a random reachable edge; False if none could be routed."""
+        vehicle = self._sumo.vehicle
+        candidates = self._ego_edges()
+        for index in self._rng.permutation(len(candidates))[:20]:
+            target = candidates[int(index)]
+            try:
+                vehicle.changeTarget(self._ego, target)
+            except self._sumo.TraCIException:
+                continue
+            if len(vehicle.getRoute(self._ego)) > _ROUTE_LOOKAHEAD:
+                return True
+        return False
+
+    def _keep_ego_driving(self) -> None:
+        vehicle = self._sumo.vehicle
+        ego = self._ego
+        if ego is None or ego not in vehicle.getIDList():
+            return
+        if vehicle.getRoadID(ego).startswith(":"):
+            return  # inside a junction; routes can change once it is on an edge again
+        remaining = len(vehicle.getRoute(ego)) - vehicle.getRouteIndex(ego)
+        if remaining <= _ROUTE_LOOKAHEAD:
+            self._new_destination()
+        if vehicle.getSpeed(ego) < 0.1:
+            self._ego_still_s += self.step_length_s
+            if self._ego_still_s >= _STUCK_AFTER_S:
+                self._new_destination()
+                self._ego_still_s = 0.0
+        else:
+            self._ego_still_s = 0.0
+
+    # -- stepping --------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        self._require_open()
+        return float(self._sumo.simulation.getTime())
+
+    def step(self) -> Snapshot:
+        """Advance one step and return the new state."""
+        self._require_open()
+        self._sumo.simulationStep()
+        self._keep_ego_driving()
+        return self.snapshot()
+
+    def _vehicle(self, vid: str) -> VehicleState:
+        vehicle = self._sumo.vehicle
+        static = self._static.get(vid)
+        if static is None:
+            static = (vehicle.getTypeID(vid), vehicle.getVehicleClass(vid), vehicle.getLength(vid),
+                      vehicle.getWidth(vid), vehicle.getHeight(vid))
+            self._static[vid] = static
+        type_id, vclass, length, width, height = static
+        x, y = vehicle.getPosition(vid)
+        yaw = yaw_from_sumo_angle(vehicle.getAngle(vid))
+        # SUMO reports the front bumper; the box centre is half a length behind it
+        cx, cy = x - 0.5 * length * math.cos(yaw), y - 0.5 * length * math.sin(yaw)
+        return VehicleState(id=vid, type=type_id, vclass=vclass, center=(cx, cy, 0.5 * height),
+                            yaw_rad=yaw, length_m=length, width_m=width, height_m=height,
+                            speed_mps=vehicle.getSpeed(vid), signals=vehicle.getSignals(vid))
+
+    def snapshot(self) -> Snapshot:
+        """The current state, without stepping."""
+        self._require_open()
+        for vid in self._sumo.simulation.getArrivedIDList():
+            self._static.pop(vid, None)
+        vehicles = tuple(self._vehicle(vid) for vid in self._sumo.vehicle.getIDList())
+        person = self._sumo.person
+        persons = tuple(
+            PersonState(id=pid, position=tuple(person.getPosition(pid)),
+                        yaw_rad=yaw_from_sumo_angle(person.getAngle(pid)),
+                        speed_mps=person.getSpeed(pid))
+            for pid in person.getIDList())
+        lights = {tls: self._sumo.trafficlight.getRedYellowGreenState(tls) for tls in self._lights}
+        ego = next((v for v in vehicles if v.id == self._ego), None)
+        return Snapshot(time_s=float(self._sumo.simulation.getTime()), vehicles=vehicles,
+                        persons=persons, lights=lights, ego=ego)

@@ -1,0 +1,118 @@
+"""Traffic: a simulated minute in the downtown town, with an ego that keeps driving."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from simdata.traffic import Simulation, yaw_from_sumo_angle
+
+STEPS = 600  # one minute at 0.1 s
+
+
+@pytest.fixture(scope="module")
+def minute(towns_dir):
+    """Snapshots of one simulated minute, after a 30 s warm-up."""
+    with Simulation(towns_dir / "town01", seed=3, warmup_s=30.0) as sim:
+        sim.add_ego()
+        first = sim.snapshot()
+        snaps = [first] + [sim.step() for _ in range(STEPS)]
+    return snaps
+
+
+def test_compass_angle_to_yaw():
+    assert yaw_from_sumo_angle(0.0) == pytest.approx(math.pi / 2)  # north
+    assert yaw_from_sumo_angle(90.0) == pytest.approx(0.0)  # east
+
+
+def test_vehicles_and_persons_move(minute):
+    first, last = minute[0], minute[-1]
+    assert len(first.vehicles) > 10 and len(first.persons) > 10
+    before = {v.id: v.center for v in first.vehicles}
+    moved = [v for v in last.vehicles if v.id in before and math.dist(v.center, before[v.id]) > 20]
+    assert len(moved) >= 5
+    start = {p.id: p.position for p in first.persons}
+    walked = [p for p in last.persons if p.id in start and math.dist(p.position, start[p.id]) > 20]
+    assert len(walked) >= 5
+    assert {v.type for snap in minute for v in snap.vehicles} >= {"passenger", "van"}
+
+
+def test_traffic_lights_change(minute):
+    assert minute[0].lights
+    changed = {tls for a, b in zip(minute, minute[1:]) for tls in a.lights
+               if a.lights[tls] != b.lights[tls]}
+    assert len(changed) >= len(minute[0].lights) // 2
+    states = {c for snap in minute for s in snap.lights.values() for c in s}
+    assert {"r", "G"} <= states or {"r", "g"} <= states
+
+
+def test_ego_pose_is_continuous_and_keeps_moving(minute):
+    egos = [s.ego for s in minute]
+    assert all(e is not None for e in egos)
+    steps = [math.dist(a.center, b.center) for a, b in zip(egos, egos[1:])]
+    # 0.1 s steps: no jump beyond what 25 m/s would cover (a teleport or a lane jump)
+    assert max(steps) < 2.5
+    assert sum(steps) > 60.0  # it drove, downtown, with a light every 130 m
+    yaw_steps = [abs(math.remainder(b.yaw_rad - a.yaw_rad, math.tau))
+                 for a, b in zip(egos, egos[1:])]
+    assert max(yaw_steps) < 0.6
+
+
+def _longest_stop_s(speeds, dt=0.1):
+    longest = still = 0
+    for speed in speeds:
+        still = still + 1 if speed < 0.1 else 0
+        longest = max(longest, still)
+    return longest * dt
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("town", ["town01", "town05"])
+def test_ego_keeps_driving_for_ten_minutes(towns_dir, town):
+    """Routes are a few edges long: the ego must get new destinations again and again."""
+    with Simulation(towns_dir / town, seed=5, warmup_s=30.0) as sim:
+        sim.add_ego()
+        egos = [sim.step().ego for _ in range(6000)]
+    assert all(e is not None for e in egos)
+    assert sum(math.dist(a.center, b.center) for a, b in zip(egos, egos[1:])) > 1500.0
+    assert _longest_stop_s(e.speed_mps for e in egos) < 100.0  # at most a long red
+
+
+def test_box_centre_is_half_a_length_behind_the_front_bumper(towns_dir):
+    import libsumo
+
+    with Simulation(towns_dir / "town01", seed=1, warmup_s=20.0) as sim:
+        snap = sim.step()
+        for v in snap.vehicles[:10]:
+            fx, fy = libsumo.vehicle.getPosition(v.id)
+            assert math.dist((fx, fy), v.center[:2]) == pytest.approx(v.length_m / 2, abs=1e-6)
+            ahead = (v.center[0] + math.cos(v.yaw_rad), v.center[1] + math.sin(v.yaw_rad))
+            assert math.dist(ahead, (fx, fy)) < math.dist(v.center[:2], (fx, fy))
+            assert v.center[2] == pytest.approx(v.height_m / 2)
+
+
+def test_one_simulation_at_a_time_and_closed_ones_refuse(towns_dir):
+    sim = Simulation(towns_dir / "town05", seed=0)
+    try:
+        with pytest.raises(RuntimeError, match="already running"):
+            Simulation(towns_dir / "town05")
+    finally:
+        sim.close()
+    sim.close()  # twice is fine
+    with pytest.raises(RuntimeError, match="closed"):
+        sim.step()
+
+
+def test_same_seed_same_traffic(towns_dir):
+    runs = []
+    for _ in range(2):
+        with Simulation(towns_dir / "town05", seed=7, warmup_s=10.0) as sim:
+            sim.add_ego()
+            runs.append([sim.step() for _ in range(50)][-1])
+    assert runs[0] == runs[1]
+
+
+def test_not_a_town_folder_is_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a built town"):
+        Simulation(tmp_path)
