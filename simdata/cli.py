@@ -1,0 +1,139 @@
+"""The `simdata` command: build towns (and, as they land, record, generate, check, view, bench)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from tqdm import tqdm
+
+from simdata import __version__
+from simdata.recipe import styles
+from simdata.sumo import SumoError
+
+log = logging.getLogger("simdata")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1, with an error that names the value."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _cmd_styles(args: argparse.Namespace) -> int:
+    for number, (name, recipe) in enumerate(styles().items(), start=1):
+        print(f"town{number:02d}  {name:10s} {recipe.network.generator:7s} {recipe.description}")
+    return 0
+
+
+def _cmd_towns(args: argparse.Namespace) -> int:
+    from simdata.towns import build_towns, plan_towns  # noqa: PLC0415 - keeps --help fast
+
+    if args.towns is None and not args.imports:
+        raise ValueError("say how many towns to build with --towns N (N >= 1), "
+                         "or give --import FILE")
+    specs = plan_towns(args.towns or 0, seed=args.seed, styles=args.style,
+                       imports=[Path(p) for p in args.imports], import_style=args.import_style)
+    start = time.perf_counter()
+    built_count = 0
+    with tqdm(total=len(specs), desc="towns", unit="town", disable=args.quiet) as bar:
+        def done(info: dict, built: bool) -> None:
+            nonlocal built_count
+            built_count += built
+            bar.set_postfix_str(f"{info['id']} {'built' if built else 'kept'}")
+            bar.update(1)
+        infos = build_towns(specs, Path(args.out), overwrite=args.overwrite,
+                            workers=args.workers, on_done=done)
+    elapsed = time.perf_counter() - start
+    if not args.quiet:
+        header = (f"{'town':8s} {'style':10s} {'road km':>8s} {'junct.':>7s} {'lights':>7s} "
+                  f"{'cross.':>7s} {'lanes':>5s} {'km2':>6s} {'vehicles':>9s} {'persons':>8s}")
+        print(header)
+        for info in infos:
+            s = info["stats"]
+            routes = s["routes"]
+            vehicles = sum(v for k, v in routes.items() if k != "pedestrians")
+            print(f"{info['id']:8s} {info['style']:10s} {s['road_km']:8.2f} {s['junctions']:7d} "
+                  f"{s['traffic_lights']:7d} {s['crossings']:7d} {s['max_lanes']:5d} "
+                  f"{s['area_km2']:6.2f} {vehicles:9d} {routes.get('pedestrians', 0):8d}")
+        print(f"{built_count} built, {len(infos) - built_count} already complete, "
+              f"in {elapsed:.1f} s -> {args.out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="simdata", description="Synthetic driving data: SUMO towns rendered in 3D.")
+    parser.add_argument("--version", action="version", version=f"simdata {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log what is done")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("styles", help="list the town styles")
+    p.set_defaults(func=_cmd_styles)
+
+    p = sub.add_parser("towns", help="build towns: SUMO networks and traffic routes",
+                       description="Build towns into DIR/townNN. town01..town05 take the five "
+                                   "styles in order; later towns reuse them with new seeds. "
+                                   "Complete towns are kept on a rerun.")
+    p.add_argument("--towns", type=positive_int, metavar="N", help="how many towns to generate")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to build the towns in")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S",
+                   help="base seed (default 0)")
+    p.add_argument("--style", action="append", default=[], metavar="NAME",
+                   help="only these styles, cycled (repeatable; see `simdata styles`)")
+    p.add_argument("--import", dest="imports", action="append", default=[], metavar="FILE",
+                   help="also make a town from a SUMO .net.xml or OpenStreetMap .osm file "
+                        "(repeatable); numbered after the generated towns")
+    p.add_argument("--import-style", default="downtown", metavar="NAME",
+                   help="style whose roadside and traffic numbers imported towns use "
+                        "(default downtown)")
+    p.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1),
+                   metavar="W", help="towns built at once (default: 2 or the core count)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace towns in DIR that were built from another recipe or seed")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=_cmd_towns)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except (ValueError, OSError, SumoError, RuntimeError) as err:
+        print(f"simdata {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"simdata {args.command}: interrupted; complete towns are kept, rerun to finish",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+"""The simdata command line: bad input gets a clear error, good input builds towns."""
+
+from __future__ import annotations
+
+import pytest
+
+from simdata.cli import main
+
+
+@pytest.mark.parametrize("value, message", [
+    ("0", "--towns: must be >= 1, got 0"),
+    ("-2", "--towns: must be >= 1, got -2"),
+    ("five", "--towns: must be a whole number >= 1, got 'five'"),
+])
+def test_bad_town_counts_are_named(tmp_path, capsys, value, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["towns", "--towns", value, "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_unknown_style_is_named_with_the_valid_ones(tmp_path, capsys):
+    assert main(["towns", "--towns", "1", "--style", "metropolis", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown town style 'metropolis'" in err and "downtown" in err
+
+
+def test_unwritable_output_folder_is_named(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main(["towns", "--towns", "1", "--out", str(blocker / "towns"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write to output folder" in err and "--out" in err
+
+
+def test_missing_import_file_is_named(tmp_path, capsys):
+    missing = tmp_path / "city.osm"
+    assert main(["towns", "--import", str(missing), "--out", str(tmp_path / "o"), "-q"]) == 2
+    assert f"import file {missing} does not exist" in capsys.readouterr().err
+
+
+def test_no_count_and_no_import_says_what_to_give(tmp_path, capsys):
+    assert main(["towns", "--out", str(tmp_path)]) == 2
+    assert "--towns N" in capsys.readouterr().err
+
+
+def test_builds_towns_and_prints_their_numbers(tmp_path, capsys):
+    out = tmp_path / "towns"
+    assert main(["towns", "--towns", "1", "--style", "oldtown", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "town01   oldtown" in printed and "1 built" in printed
+    assert (out / "town01" / "town.json").is_file()
+    assert main(["towns", "--towns", "1", "--style", "oldtown", "--out", str(out)]) == 0
+    assert "0 built, 1 already complete" in capsys.readouterr().out
+
+
+def test_styles_lists_the_registry(capsys):
+    assert main(["styles"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("town01  downtown") and len(lines) >= 5
