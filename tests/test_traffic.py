@@ -116,3 +116,13 @@ def test_same_seed_same_traffic(towns_dir):
 def test_not_a_town_folder_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="not a built town"):
         Simulation(tmp_path)
+
+
+def test_a_vehicle_already_driving_can_be_chosen_as_ego(towns_dir):
+    with Simulation(towns_dir / "town01", seed=2, warmup_s=20.0) as sim:
+        chosen = sim.snapshot().vehicles[0].id
+        assert sim.choose_ego(chosen) == chosen
+        egos = [sim.step().ego for _ in range(300)]
+        assert all(e is not None and e.id == chosen for e in egos)
+        with pytest.raises(ValueError, match="'nobody' is not in the simulation"):
+            sim.choose_ego("nobody")
