@@ -169,7 +169,8 @@ class PlainLayout:
         if self.jitter_m >= 0.3 * min(self.x_length_m, self.y_length_m):
             raise ValueError(
                 f"jitter_m={self.jitter_m} is too large for blocks of "
-                f"{self.x_length_m}x{self.y_length_m} m; keep it under 30% of a block")
+                f"{self.x_length_m}x{self.y_length_m} m; keep it under 30% of a block"
+            )
         _fraction("drop_fraction", self.drop_fraction)
         if self.drop_fraction > 0.4:
             raise ValueError(f"drop_fraction must be <= 0.4 to keep blocks, got {self.drop_fraction}")
@@ -207,8 +208,10 @@ class NetworkRecipe:
         if self.generator not in LAYOUTS:
             raise ValueError(f"unknown network generator {self.generator!r}; valid: {sorted(LAYOUTS)}")
         if not isinstance(self.layout, LAYOUTS[self.generator]):
-            raise ValueError(f"layout of a {self.generator!r} network must be "
-                             f"{LAYOUTS[self.generator].__name__}, got {type(self.layout).__name__}")
+            raise ValueError(
+                f"layout of a {self.generator!r} network must be "
+                f"{LAYOUTS[self.generator].__name__}, got {type(self.layout).__name__}"
+            )
         if self.lanes < 1 or self.lanes > 5:
             raise ValueError(f"lanes must be between 1 and 5, got {self.lanes}")
         _positive("speed_kmh", self.speed_kmh)
@@ -222,8 +225,7 @@ class NetworkRecipe:
         data = dict(data)
         generator = data.get("generator", "grid")
         if generator not in LAYOUTS:
-            raise ValueError(f"unknown network generator {generator!r} in {where}; "
-                             f"valid: {sorted(LAYOUTS)}")
+            raise ValueError(f"unknown network generator {generator!r} in {where}; valid: {sorted(LAYOUTS)}")
         data["layout"] = _from_dict(LAYOUTS[generator], data.get("layout", {}), f"{where}.layout")
         return _from_dict(cls, data, where)
 
@@ -254,6 +256,8 @@ class RoadsideRecipe:
     lamp_spacing_m: float = 35.0
     # signs (stop, yield, speed limit) per km of road, besides those at junctions
     signs_per_km: float = 4.0
+    # facade looks the buildings are drawn with: tower | apartment | house | shop | old
+    facade_kinds: tuple[str, ...] = ("apartment",)
 
     def __post_init__(self) -> None:
         _range("building_width_m", self.building_width_m, low=1.0)
@@ -265,10 +269,20 @@ class RoadsideRecipe:
         _positive("lamp_spacing_m", self.lamp_spacing_m)
         for name in ("open_lot_fraction", "hedge_fraction", "fence_fraction", "wall_fraction"):
             _fraction(name, getattr(self, name))
+        bad = sorted(set(self.facade_kinds) - set(FACADE_KINDS))
+        if bad or not self.facade_kinds:
+            raise ValueError(
+                f"facade_kinds must be a non-empty list of {list(FACADE_KINDS)}, "
+                f"got {list(self.facade_kinds)}"
+            )
         if self.hedge_fraction + self.fence_fraction + self.wall_fraction > 1.0:
-            raise ValueError("hedge_fraction + fence_fraction + wall_fraction must be <= 1, got "
-                             f"{self.hedge_fraction + self.fence_fraction + self.wall_fraction}")
+            raise ValueError(
+                "hedge_fraction + fence_fraction + wall_fraction must be <= 1, got "
+                f"{self.hedge_fraction + self.fence_fraction + self.wall_fraction}"
+            )
 
+
+FACADE_KINDS = ("tower", "apartment", "house", "shop", "old")
 
 # Vehicle kinds and the SUMO vehicle class each uses.
 VEHICLE_CLASSES = {"passenger": "passenger", "van": "delivery", "bus": "bus", "truck": "truck"}
@@ -362,8 +376,9 @@ def styles() -> dict[str, Recipe]:
         if entry.name.endswith(".toml"):
             recipe = load_recipe(entry.read_text(encoding="utf-8"), f"towns/{entry.name}")
             if f"{recipe.name}.toml" != entry.name:
-                raise ValueError(f"towns/{entry.name} names its style {recipe.name!r}; "
-                                 "the file must be called <name>.toml")
+                raise ValueError(
+                    f"towns/{entry.name} names its style {recipe.name!r}; the file must be called <name>.toml"
+                )
             found[recipe.name] = recipe
     missing = [name for name in STYLE_ORDER if name not in found]
     if missing:

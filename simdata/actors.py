@@ -1,0 +1,174 @@
+"""Procedural shapes of moving actors: cars, vans, buses, trucks and pedestrians.
+
+Each shape is a few MeshData parts keyed by what the renderer colours separately (body
+paint, glass, tyres, head and tail lights; shirt, trousers, skin). Vehicles are built
+around their box centre with x forward, y left, z up, so they are posed straight from a
+traffic snapshot; pedestrians stand on their origin.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from simdata.geometry import MeshData, add_box, add_cylinder, add_sphere, transform
+
+VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "headlight_lit", "taillight_lit")
+# drawn only while lit; slightly larger than the unlit lights so they cover them
+LIT_PARTS = ("headlight_lit", "taillight_lit")
+PERSON_PARTS = ("shirt", "trousers", "skin")
+
+# Car paints, sRGB 0..1: mostly greys, whites and blacks, as on real streets.
+PAINTS = np.array(
+    [
+        [0.92, 0.92, 0.92],
+        [0.75, 0.76, 0.78],
+        [0.45, 0.46, 0.48],
+        [0.08, 0.08, 0.09],
+        [0.12, 0.16, 0.35],
+        [0.55, 0.06, 0.06],
+        [0.20, 0.35, 0.55],
+        [0.85, 0.80, 0.70],
+        [0.10, 0.30, 0.18],
+        [0.90, 0.55, 0.10],
+        [0.30, 0.30, 0.32],
+        [0.65, 0.10, 0.25],
+    ]
+)
+CLOTHES = np.array(
+    [
+        [0.15, 0.20, 0.45],
+        [0.70, 0.10, 0.10],
+        [0.85, 0.85, 0.80],
+        [0.10, 0.10, 0.10],
+        [0.30, 0.50, 0.25],
+        [0.90, 0.70, 0.20],
+        [0.45, 0.30, 0.20],
+        [0.50, 0.50, 0.55],
+    ]
+)
+SKINS = np.array([[0.93, 0.76, 0.62], [0.76, 0.57, 0.42], [0.55, 0.38, 0.26], [0.35, 0.24, 0.17]])
+
+
+def _stable_hash(text: str) -> int:
+    """A hash that is the same in every process (Python's hash() is salted)."""
+    h = 2166136261
+    for ch in text.encode():
+        h = ((h ^ ch) * 16777619) & 0xFFFFFFFF
+    return h
+
+
+def paint_of(vehicle_id: str) -> tuple[float, float, float]:
+    """The body colour of a vehicle: fixed by its id, so it is kept across frames."""
+    return tuple(float(c) for c in PAINTS[_stable_hash(vehicle_id) % len(PAINTS)])
+
+
+def clothes_of(person_id: str) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    """(shirt, trousers, skin) colours of a person, fixed by its id."""
+    h = _stable_hash(person_id)
+    shirt = CLOTHES[h % len(CLOTHES)]
+    trousers = CLOTHES[(h // 7) % len(CLOTHES)] * 0.6
+    skin = SKINS[(h // 61) % len(SKINS)]
+    return tuple(map(float, shirt)), tuple(map(float, trousers)), tuple(map(float, skin))
+
+
+def _wheel(mesh: MeshData, x: float, y: float, z: float, radius: float, width: float) -> None:
+    wheel = MeshData()
+    add_cylinder(wheel, (0.0, 0.0, -width / 2.0), radius, width, sections=10)
+    # stand the cylinder on its side: its axis (z) becomes the car's y axis
+    rot = np.eye(4)
+    rot[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+    rot[:3, 3] = [x, y, z]
+    mesh.extend(transform(wheel, rot))
+
+
+def _lights(parts: dict[str, MeshData], length: float, width: float, z: float, size: float = 0.18) -> None:
+    for side in (-1, 1):
+        y = side * (width / 2.0 - 0.25)
+        add_box(parts["headlight"], (length / 2.0, y, z), (0.06, 0.35, size))
+        add_box(parts["taillight"], (-length / 2.0, y, z), (0.06, 0.3, size))
+        add_box(parts["headlight_lit"], (length / 2.0, y, z), (0.08, 0.37, size + 0.02))
+        add_box(parts["taillight_lit"], (-length / 2.0, y, z), (0.08, 0.32, size + 0.02))
+
+
+@lru_cache(maxsize=64)
+def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -> dict[str, MeshData]:
+    """The parts of a vehicle of `kind` (passenger, van, bus, truck, or any other SUMO type)."""
+    parts = {name: MeshData() for name in VEHICLE_PARTS}
+    L, W, H = length_m, width_m, height_m
+    bottom = -H / 2.0
+    wheel_r = 0.32 if kind in ("passenger", "van") else 0.48
+    clearance = 0.18 if kind == "passenger" else 0.3
+    axle = 0.36 * L if kind != "bus" else 0.32 * L
+    for x in (axle, -axle):
+        for side in (-1, 1):
+            _wheel(parts["tyre"], x, side * (W / 2.0 - 0.12), bottom + wheel_r, wheel_r, 0.24)
+    if kind in ("bus", "truck"):
+        body_top = bottom + H
+        if kind == "bus":
+            add_box(
+                parts["body"],
+                (0.0, 0.0, bottom + clearance + (H - clearance) * 0.3),
+                (L, W, (H - clearance) * 0.6),
+            )
+            band = bottom + clearance + (H - clearance) * 0.72
+            add_box(parts["glass"], (0.0, 0.0, band), (L - 0.1, W - 0.04, (H - clearance) * 0.24))
+            add_box(parts["body"], (0.0, 0.0, body_top - 0.08), (L, W, 0.16))
+        else:
+            cab = 2.2
+            add_box(
+                parts["body"],
+                (L / 2.0 - cab / 2.0, 0.0, bottom + clearance + (H * 0.75 - clearance) / 2),
+                (cab, W, H * 0.75 - clearance),
+            )
+            add_box(parts["glass"], (L / 2.0 - 0.02, 0.0, bottom + H * 0.6), (0.05, W - 0.3, H * 0.2))
+            add_box(
+                parts["body"],
+                (-cab / 2.0 - 0.1, 0.0, bottom + clearance + 0.2 + (H - clearance - 0.2) / 2),
+                (L - cab - 0.2, W, H - clearance - 0.2),
+            )
+        _lights(parts, L, W, bottom + clearance + 0.35, 0.22)
+        return parts
+    lower = 0.5 if kind == "passenger" else 0.55
+    z_lower = bottom + clearance
+    h_lower = (H - clearance) * lower
+    add_box(parts["body"], (0.0, 0.0, z_lower + h_lower / 2.0), (L, W, h_lower))
+    cabin_len = 0.52 * L if kind == "passenger" else 0.82 * L
+    cabin_x = -0.06 * L if kind == "passenger" else -0.08 * L
+    h_cabin = H - clearance - h_lower
+    add_box(
+        parts["glass"],
+        (cabin_x, 0.0, z_lower + h_lower + h_cabin * 0.45),
+        (cabin_len, W * 0.9, h_cabin * 0.9),
+    )
+    add_box(
+        parts["body"],
+        (cabin_x, 0.0, z_lower + h_lower + h_cabin * 0.95),
+        (cabin_len * 0.92, W * 0.86, h_cabin * 0.1),
+    )
+    _lights(parts, L, W, z_lower + h_lower * 0.7)
+    return parts
+
+
+@lru_cache(maxsize=4)
+def person_shape(height_m: float = 1.75) -> dict[str, MeshData]:
+    """A standing person facing +x, feet at the origin."""
+    parts = {name: MeshData() for name in PERSON_PARTS}
+    s = height_m / 1.75
+    for side in (-1, 1):
+        add_box(parts["trousers"], (0.0, side * 0.1 * s, 0.45 * s), (0.16 * s, 0.14 * s, 0.9 * s))
+        add_box(parts["shirt"], (0.0, side * 0.25 * s, 1.15 * s), (0.12 * s, 0.1 * s, 0.6 * s))
+    add_box(parts["shirt"], (0.0, 0.0, 1.17 * s), (0.24 * s, 0.4 * s, 0.58 * s))
+    add_sphere(parts["skin"], (0.0, 0.0, 1.6 * s), 0.12 * s, subdivisions=1, squash=1.15)
+    return parts
+
+
+def pose_matrix(x: float, y: float, z: float, yaw_rad: float) -> np.ndarray:
+    """4x4 world-from-actor transform: translate to (x, y, z), turn by yaw about z."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    m = np.eye(4)
+    m[:2, :2] = [[c, -s], [s, c]]
+    m[:3, 3] = [x, y, z]
+    return m
