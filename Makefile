@@ -6,6 +6,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+PYOPENGL := 3.1.10
 
 TOWNS ?= 5
 SEED  ?= 0
@@ -29,6 +30,11 @@ setup: $(STAMP) system-deps
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@# pyrender pins PyOpenGL 3.1.0, which cannot drive OSMesa (the software fallback);
+	@# 3.1.10 runs both EGL and OSMesa. A separate step, as pip cannot resolve it in one.
+	@# (pip then warns of the pin; the warning is harmless and hidden, a failure is not)
+	$(BIN)/python -m pip install --quiet "PyOpenGL==$(PYOPENGL)" 2>/dev/null \
+	  || $(BIN)/python -m pip install "PyOpenGL==$(PYOPENGL)"
 	@touch $(STAMP)
 
 system-deps:

@@ -1,0 +1,643 @@
+"""Renders the ego camera offscreen with pyrender: RGB, exact labels and depth. The only pyrender user.
+
+EGL is the default platform and OSMesa the fallback; `PYOPENGL_PLATFORM` (egl | osmesa)
+forces one. Draw calls, not triangles, dominate the cost on a software rasteriser, so:
+- the static world is one node per tile (every material in one atlas, the class id and
+  surface properties per vertex), culled by distance and view direction;
+- moving actors are instanced: one draw per (shape, paint) group, posed from the traffic
+  snapshot each frame, and so are the lit lamps of traffic-light heads;
+- pyrender runs our own shaders (simdata/shaders): a light forward shader and a label
+  pass that reads class ids per vertex, so every label pixel is an exact table id.
+Sky is wherever nothing was drawn, which is where depth is 0.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from simdata import actors, classes
+from simdata.camera import Camera
+from simdata.geometry import MeshData, add_box, cell_origins
+from simdata.materials import ACTOR_CELLS, N_SKINS, N_TROUSERS, Atlas
+from simdata.traffic import Snapshot
+from simdata.weather import Lighting, compose
+from simdata.world import MATERIAL_CLASS, TILE_M, World
+
+PLATFORMS = ("egl", "osmesa")
+SHADOW_HALF_M = 80.0  # the sun's shadow map covers this far around the view
+SHADOW_TEX_PX = 1024
+POINT_LIGHTS = 6  # street lamps lit near the camera at night
+VEHICLE_RANGE_M = 150.0
+PERSON_RANGE_M = 80.0
+HEAD_RANGE_M = 90.0
+N_CLOTHES = 8
+_PYRENDER = None
+
+
+class RenderError(RuntimeError):
+    """No OpenGL platform works, or rendering failed."""
+
+
+def _probe(platform: str) -> bool:
+    """Whether `platform` can make an offscreen context (tried in a child process)."""
+    code = (
+        f"import os; os.environ['PYOPENGL_PLATFORM']={platform!r}\n"
+        "import pyrender; r=pyrender.OffscreenRenderer(8, 8); r.delete()"
+    )
+    try:
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return proc.returncode == 0
+
+
+def select_platform() -> str:
+    """The OpenGL platform: $PYOPENGL_PLATFORM if set, else EGL if it works, else OSMesa."""
+    chosen = os.environ.get("PYOPENGL_PLATFORM")
+    if chosen:
+        if chosen not in PLATFORMS:
+            raise RenderError(f"PYOPENGL_PLATFORM={chosen!r} is not supported; use one of {PLATFORMS}")
+        return chosen
+    for platform in PLATFORMS:
+        if _probe(platform):
+            os.environ["PYOPENGL_PLATFORM"] = platform
+            return platform
+    raise RenderError(
+        "no OpenGL platform works: EGL and OSMesa both failed. Install the system "
+        "libraries with `bash tools/system-deps.sh` (libegl1 libegl-mesa0 "
+        "libgl1-mesa-dri libosmesa6), or set PYOPENGL_PLATFORM"
+    )
+
+
+def _pyrender():
+    """Import pyrender on the chosen platform, with the fixes a current stack needs."""
+    global _PYRENDER
+    if _PYRENDER is not None:
+        return _PYRENDER
+    platform = select_platform()
+    if not hasattr(np, "infty"):
+        np.infty = np.inf  # pyrender 0.1.45 still uses the alias numpy 2 removed
+    try:
+        import pyrender  # noqa: PLC0415 - needs PYOPENGL_PLATFORM set first
+        import pyrender.renderer as prenderer  # noqa: PLC0415
+    except ImportError as err:
+        raise RenderError(f"cannot import pyrender on {platform}: {err}; run `make setup`") from err
+    if platform == "osmesa":
+        _stabilise_osmesa_context_key()
+    prenderer.MAX_N_LIGHTS = max(prenderer.MAX_N_LIGHTS, POINT_LIGHTS)
+    # the shadow map covers only the view's surroundings, so 1024 texels is 0.16 m each;
+    # pyrender's 2048 costs a 4-megapixel depth pass per frame on a software rasteriser
+    import pyrender.light as plight  # noqa: PLC0415
+
+    plight.SHADOW_TEX_SZ = prenderer.SHADOW_TEX_SZ = SHADOW_TEX_PX
+    _PYRENDER = pyrender
+    return pyrender
+
+
+def _stabilise_osmesa_context_key() -> None:
+    """On OSMesa with PyOpenGL >= 3.1.4, getContext() returns a new pointer object on every
+    call and pyrender keys its shader cache on it, recompiling shaders on every draw. Key it
+    on the pointer's address instead."""
+    from OpenGL import contextdata  # noqa: PLC0415
+
+    original = contextdata.getContext
+
+    def stable(context=None):
+        ctx = original(context)
+        return ctx if isinstance(ctx, int) else getattr(ctx, "value", ctx)
+
+    contextdata.getContext = stable
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One rendered view. rgb (H, W, 3) uint8; labels (H, W) uint8 class ids; depth (H, W) float32 m."""
+
+    rgb: np.ndarray
+    labels: np.ndarray
+    depth: np.ndarray
+
+
+def look_rotation(direction: np.ndarray) -> np.ndarray:
+    """4x4 rotation whose -z axis points along `direction` (how pyrender aims lights)."""
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    up = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.99 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(up, -d)
+    x /= np.linalg.norm(x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2] = x, np.cross(-d, x), -d
+    return m
+
+
+def _surface(mesh_cells: np.ndarray, class_id: int, roughness: float, wet: float, paint: np.ndarray | float):
+    n = len(mesh_cells)
+    out = np.empty((n, 4), np.float32)
+    out[:, 0] = class_id / 255.0
+    out[:, 1] = roughness
+    out[:, 2] = wet
+    out[:, 3] = paint
+    return out
+
+
+class _Instanced:
+    """One instanced primitive: drawn once for all the poses given this frame."""
+
+    def __init__(
+        self,
+        renderer: Renderer,
+        mesh: MeshData,
+        cells: np.ndarray,
+        class_name: str,
+        paint: np.ndarray,
+        material,
+    ) -> None:
+        pr = renderer._pr
+        a = mesh.arrays()
+        spec = renderer.atlas.specs["actor"]
+        self.prim = pr.Primitive(
+            positions=a["positions"],
+            normals=a["normals"],
+            texcoord_0=np.full_like(a["uv0"], 0.5),
+            texcoord_1=cell_origins(cells),
+            indices=a["faces"],
+            color_0=_surface(cells, classes.ID[class_name], spec.roughness, 0.0, paint),
+            material=material,
+            poses=np.eye(4)[None],
+        )
+        self.node = renderer.scene.add(pr.Mesh([self.prim]))
+        self.node.mesh.is_visible = False
+        renderer._label(self.node, class_name)
+        self.poses: list[np.ndarray] = []
+
+    def flush(self) -> None:
+        """Upload this frame's poses (or hide the node when there are none)."""
+        if not self.poses:
+            self.node.mesh.is_visible = False
+            return
+        poses = np.stack(self.poses)
+        self.poses = []
+        self.node.mesh.is_visible = True
+        if self.prim._vaid is None:  # not uploaded yet: pyrender will upload these
+            self.prim.poses = poses
+            return
+        from OpenGL import GL  # noqa: PLC0415
+
+        data = np.ascontiguousarray(np.transpose(poses, [0, 2, 1]).reshape(-1), dtype=np.float32)
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self.prim._buffers[1])
+        GL.glBufferData(GL.GL_ARRAY_BUFFER, data.nbytes, data, GL.GL_DYNAMIC_DRAW)
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+        self.prim._poses = poses
+
+
+class Renderer:
+    """Draws a town's world and its traffic from the ego camera."""
+
+    def __init__(
+        self,
+        world: World,
+        atlas: Atlas,
+        camera: Camera,
+        *,
+        antialias: bool = False,
+        view_distance_m: float = 300.0,
+    ) -> None:
+        pr = _pyrender()
+        self._pr = pr
+        self.world, self.atlas, self.camera = world, atlas, camera
+        self.view_distance_m = view_distance_m
+        self._samples = 4 if antialias else 0
+        self.scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 1.0], ambient_light=[0.3, 0.3, 0.3])
+        texture = pr.Texture(source=atlas.image, source_channels="RGB")
+        glow = pr.Texture(source=atlas.glow, source_channels="RGB")
+        self._world_mat = self._material(texture, glow)
+        self._seg: dict = {}
+        self._tiles = self._build_tiles(world)
+        self._vehicle_groups: dict[tuple, _Instanced] = {}
+        self._lit_groups: dict[tuple, _Instanced] = {}
+        self._texture, self._glow = texture, glow
+        self._person_groups = [self._person_group(g) for g in range(N_CLOTHES)]
+        self._lamp_groups = {c: self._lamp_group(c) for c in ("r", "y", "g")}
+        self._camera_node = self.scene.add(
+            pr.PerspectiveCamera(
+                yfov=camera.yfov_rad,
+                aspectRatio=camera.width / camera.height,
+                znear=camera.near_m,
+                zfar=camera.far_m,
+            )
+        )
+        self._sun = self.scene.add(pr.DirectionalLight(color=np.ones(3), intensity=1.0))
+        self._lights: list = []
+        self._draw: list = []
+        self._shadow_draw: list = []
+        self._focus = np.zeros(3)
+        self._light_mats: tuple[np.ndarray, np.ndarray] | None = None
+        try:
+            self._gl = pr.OffscreenRenderer(camera.width, camera.height)
+        except Exception as err:  # pyrender raises assorted platform-specific errors here
+            raise RenderError(
+                f"cannot create an offscreen context on "
+                f"{os.environ.get('PYOPENGL_PLATFORM')}: {err}. Install the system "
+                "libraries with `bash tools/system-deps.sh`, or try "
+                "PYOPENGL_PLATFORM=osmesa"
+            ) from err
+        self._install_hooks()
+
+    # -- set-up ----------------------------------------------------------------------------
+    def _material(self, texture, glow, rgb=(1.0, 1.0, 1.0)):
+        return self._pr.MetallicRoughnessMaterial(
+            baseColorFactor=[*rgb, 1.0],
+            metallicFactor=0.0,
+            roughnessFactor=0.8,
+            emissiveFactor=[0.0, 0.0, 0.0],
+            baseColorTexture=texture,
+            emissiveTexture=glow,
+        )
+
+    def _label(self, node, class_name: str) -> None:
+        cid = classes.ID[class_name]
+        self._seg[node] = np.array([cid, cid, cid], dtype=np.uint8)
+
+    def _build_tiles(self, world: World) -> list[tuple[object, np.ndarray]]:
+        """One node per tile holding every material of the tile."""
+        by_tile: dict[tuple[int, int], list[tuple[str, MeshData]]] = {}
+        for (name, tile), mesh in sorted(world.parts.items()):
+            by_tile.setdefault(tile, []).append((name, mesh))
+        out = []
+        for tile, meshes in sorted(by_tile.items()):
+            arrays = {k: [] for k in ("positions", "normals", "uv0", "cells", "faces", "surface")}
+            count = 0
+            for name, mesh in meshes:
+                a = mesh.arrays()
+                spec = self.atlas.specs[name]
+                cells = a["cells"] + self.atlas.offsets[name]
+                for key in ("positions", "normals", "uv0"):
+                    arrays[key].append(a[key])
+                arrays["cells"].append(cells)
+                arrays["faces"].append(a["faces"] + count)
+                arrays["surface"].append(
+                    _surface(cells, classes.ID[MATERIAL_CLASS[name]], spec.roughness, spec.wet_darkening, 0.0)
+                )
+                count += len(a["positions"])
+            merged = {k: np.concatenate(v) for k, v in arrays.items()}
+            prim = self._pr.Primitive(
+                positions=merged["positions"],
+                normals=merged["normals"],
+                texcoord_0=merged["uv0"],
+                texcoord_1=cell_origins(merged["cells"]),
+                color_0=merged["surface"],
+                indices=merged["faces"],
+                material=self._world_mat,
+            )
+            node = self.scene.add(self._pr.Mesh([prim]))
+            self._label(node, "Building")  # unused: the label pass reads ids per vertex
+            out.append((node, np.array([(tile[0] + 0.5) * TILE_M, (tile[1] + 0.5) * TILE_M])))
+        return out
+
+    def _actor_mesh(
+        self, parts: dict[str, MeshData], names: dict[str, str]
+    ) -> tuple[MeshData, np.ndarray, np.ndarray]:
+        """Merge actor parts; returns mesh, atlas cells and paint flags per vertex."""
+        mesh, cells, paint = MeshData(), [], []
+        for part, cell_name in names.items():
+            piece = parts[part]
+            if piece.empty:
+                continue
+            mesh.extend(piece)
+            n = sum(len(p) for p in piece.positions)
+            cells.append(np.full(n, self.atlas.cell("actor", ACTOR_CELLS.index(cell_name))))
+            paint.append(np.full(n, 1.0 if cell_name == "paint" else 0.0))
+        return mesh, np.concatenate(cells), np.concatenate(paint)
+
+    def _vehicle_group(self, key: tuple) -> _Instanced:
+        shape_key, paint_index = key
+        group = self._vehicle_groups.get(key)
+        if group is None:
+            parts = actors.vehicle_shape(*shape_key)
+            mesh, cells, paint = self._actor_mesh(
+                parts,
+                {
+                    "body": "paint",
+                    "glass": "glass",
+                    "tyre": "tyre",
+                    "headlight": "headlight",
+                    "taillight": "taillight",
+                },
+            )
+            rgb = tuple(c**2.2 for c in actors.PAINTS[paint_index])
+            group = _Instanced(
+                self, mesh, cells, "Vehicles", paint, self._material(self._texture, self._glow, rgb)
+            )
+            self._vehicle_groups[key] = group
+        return group
+
+    def _lit_group(self, shape_key: tuple, part: str) -> _Instanced:
+        key = (shape_key, part)
+        group = self._lit_groups.get(key)
+        if group is None:
+            parts = actors.vehicle_shape(*shape_key)
+            mesh, cells, paint = self._actor_mesh(parts, {part: part})
+            material = self._material(self._texture, self._glow)
+            material.emissiveFactor = np.ones(3)
+            group = _Instanced(self, mesh, cells, "Vehicles", paint, material)
+            self._lit_groups[key] = group
+        return group
+
+    def _person_group(self, g: int) -> _Instanced:
+        parts = actors.person_shape()
+        mesh, cells, paint = self._actor_mesh(
+            parts, {"shirt": "paint", "trousers": f"trousers{g % N_TROUSERS}", "skin": f"skin{g % N_SKINS}"}
+        )
+        rgb = tuple(c**2.2 for c in actors.CLOTHES[g])
+        return _Instanced(
+            self, mesh, cells, "Pedestrian", paint, self._material(self._texture, self._glow, rgb)
+        )
+
+    def _lamp_group(self, colour: str) -> _Instanced:
+        mesh = MeshData()
+        add_box(mesh, (0.16, 0.0, 0.0), (0.03, 0.2, 0.2))
+        cells = np.full(
+            sum(len(p) for p in mesh.positions), self.atlas.cell("actor", ACTOR_CELLS.index(f"lamp_{colour}"))
+        )
+        material = self._material(self._texture, self._glow)
+        material.emissiveFactor = np.full(3, 2.0)
+        return _Instanced(self, mesh, cells, "TrafficLight", np.zeros(len(cells)), material)
+
+    def _install_hooks(self) -> None:
+        """Our shaders, our multisampling choice, our draw list and a shadow map that follows the view."""
+        pr = self._pr
+        from pyrender import renderer as prenderer  # noqa: PLC0415
+        from pyrender.shader_program import ShaderProgramCache  # noqa: PLC0415
+
+        inner = self._gl._renderer
+        ours = str(resources.files("simdata") / "shaders")
+        stock = os.path.join(os.path.dirname(prenderer.__file__), "shaders")
+
+        class WorldShaders(ShaderProgramCache):
+            def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+                mine = fragment_shader in ("mesh.frag", "segmentation.frag")
+                self.shader_dir = ours if mine else stock
+                return super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
+
+        inner._program_cache = WorldShaders()
+        samples = self._samples
+        storage = prenderer.glRenderbufferStorageMultisample
+
+        def multisample(target, _samples, fmt, width, height):
+            storage(target, samples, fmt, width, height)
+
+        prenderer.glRenderbufferStorageMultisample = multisample
+        renderer = self
+
+        def light_matrices(scene, light_node, flags):
+            if renderer._light_mats is None:
+                pose = scene.get_pose(light_node).copy()
+                pose[:3, 3] = renderer._focus + pose[:3, 2] * 500.0
+                P = pr.OrthographicCamera(
+                    xmag=SHADOW_HALF_M, ymag=SHADOW_HALF_M, znear=1.0, zfar=1000.0
+                ).get_projection_matrix()
+                renderer._light_mats = (np.linalg.inv(pose), P)
+            return renderer._light_mats
+
+        inner._get_light_cam_matrices = light_matrices
+        # pyrender sorts every node of the scene on every pass; we already know what to draw,
+        # and the shadow pass needs only what stands near the shadow map's focus
+        shadow_pass = inner._shadow_mapping_pass
+
+        def shadow_mapping_pass(scene, light_node, flags):
+            renderer._in_shadow_pass = True
+            try:
+                shadow_pass(scene, light_node, flags)
+            finally:
+                renderer._in_shadow_pass = False
+
+        inner._shadow_mapping_pass = shadow_mapping_pass
+        # Depth pre-pass for free: the label pass runs first, and the colour pass keeps its
+        # depth and tests with <=, so each pixel runs the costly shader once, not once per layer.
+        forward = inner._forward_pass
+
+        def forward_pass(scene, flags, seg_node_map=None):
+            renderer._reuse_depth = renderer._labels_drawn and not flags & pr.RenderFlags.SEG
+            try:
+                return forward(scene, flags, seg_node_map=seg_node_map)
+            finally:
+                renderer._reuse_depth = False
+
+        inner._forward_pass = forward_pass
+        clear, depth_func = prenderer.glClear, prenderer.glDepthFunc
+        prenderer.glClear = lambda mask: clear(
+            mask & ~prenderer.GL_DEPTH_BUFFER_BIT if renderer._reuse_depth else mask
+        )
+        prenderer.glDepthFunc = lambda func: depth_func(
+            prenderer.GL_LEQUAL if renderer._reuse_depth else func
+        )
+        self._reuse_depth = False
+        self._labels_drawn = False
+        inner._sorted_mesh_nodes = lambda scene: (
+            renderer._shadow_draw if renderer._in_shadow_pass else renderer._draw
+        )
+        self._in_shadow_pass = False
+
+    # -- per frame -------------------------------------------------------------------------
+    @staticmethod
+    def _near(eye: np.ndarray, fwd: np.ndarray, xy, radius: float) -> float | None:
+        dx, dy = xy[0] - eye[0], xy[1] - eye[1]
+        dist = math.hypot(dx, dy)
+        if dist > radius or dx * fwd[0] + dy * fwd[1] < -10.0:
+            return None
+        return dist
+
+    def _cull(self, eye: np.ndarray, fwd: np.ndarray, focus: np.ndarray) -> tuple[list, list]:
+        """Tiles to draw (near first, so the depth test rejects more), and those casting shadows into view."""
+        reach = self.view_distance_m + TILE_M * 0.75
+        visible, shadow = [], []
+        for node, centre in self._tiles:
+            d = centre - eye
+            dist = float(np.hypot(*d))
+            if dist < reach and (dist < TILE_M or float(d @ fwd) > -TILE_M * 0.75):
+                visible.append((dist, node))
+            if max(abs(centre[0] - focus[0]), abs(centre[1] - focus[1])) < SHADOW_HALF_M + TILE_M * 0.6:
+                shadow.append(node)
+        visible.sort(key=lambda item: item[0])
+        return [node for _, node in visible], shadow
+
+    def _place_actors(self, snapshot: Snapshot, eye, fwd, light: Lighting) -> list:
+        ego = snapshot.ego.id if snapshot.ego is not None else None
+        near = []
+        for v in snapshot.vehicles:
+            if v.id != ego:
+                dist = self._near(eye, fwd, v.center, VEHICLE_RANGE_M)
+                if dist is not None:
+                    near.append((dist, v))
+        near.sort(key=lambda item: item[0])
+        for _, v in near:
+            kind = v.type if v.type in ("passenger", "van", "bus", "truck") else "passenger"
+            shape = (kind, round(v.length_m, 1), round(v.width_m, 1), round(v.height_m, 1))
+            pose = actors.pose_matrix(*v.center, v.yaw_rad)
+            paint = actors._stable_hash(v.id) % len(actors.PAINTS)
+            self._vehicle_group((shape, paint)).poses.append(pose)
+            if light.night > 0.25:
+                self._lit_group(shape, "headlight_lit").poses.append(pose)
+            if v.braking or light.night > 0.25:
+                self._lit_group(shape, "taillight_lit").poses.append(pose)
+        for p in snapshot.persons:
+            if self._near(eye, fwd, p.position, PERSON_RANGE_M) is not None:
+                g = actors._stable_hash(p.id) % N_CLOTHES
+                self._person_groups[g].poses.append(
+                    actors.pose_matrix(p.position[0], p.position[1], 0.0, p.yaw_rad)
+                )
+        offsets = {"r": 0.3, "y": 0.0, "g": -0.3}
+        for head in self.world.signals:
+            if self._near(eye, fwd, head.position, HEAD_RANGE_M) is None:
+                continue
+            state = snapshot.lights.get(head.tls, "")
+            signal = state[head.link_index].lower() if head.link_index < len(state) else "o"
+            base = actors.pose_matrix(*head.position, head.yaw_rad)
+            for colour in {"r": "r", "y": "y", "g": "g", "u": "ry", "s": "r"}.get(signal, ""):
+                pose = base.copy()
+                pose[2, 3] += offsets[colour]
+                self._lamp_groups[colour].poses.append(pose)
+        groups = [
+            *self._vehicle_groups.values(),
+            *self._lit_groups.values(),
+            *self._person_groups,
+            *self._lamp_groups.values(),
+        ]
+        for group in groups:
+            group.flush()
+        self._draw.extend(g.node for g in groups if g.node.mesh.is_visible)
+        return near
+
+    def _set_lighting(self, light: Lighting, pose: np.ndarray, near_vehicles: list) -> None:
+        pr = self._pr
+        self.scene.set_pose(self._sun, look_rotation(np.asarray(light.sun_direction)))
+        self._sun.light.color = np.asarray(light.sun_rgb, dtype=np.float64)
+        self._sun.light.intensity = float(light.sun_intensity)
+        self.scene.ambient_light = np.asarray(light.ambient_rgb, dtype=np.float64)
+        self._world_mat.metallicFactor = float(light.wetness)
+        self._world_mat.emissiveFactor = np.full(3, 0.9 * float(light.night))
+        for node in self._lights:
+            self.scene.remove_node(node)
+        self._lights = []
+        eye = pose[:3, 3]
+        if light.street_lamps_on and len(self.world.lamps):
+            d = np.linalg.norm(self.world.lamps[:, :2] - eye[:2], axis=1)
+            for i in np.argsort(d)[:POINT_LIGHTS]:
+                m = np.eye(4)
+                m[:3, 3] = self.world.lamps[i]
+                self._lights.append(
+                    self.scene.add(pr.PointLight(color=np.array([1.0, 0.82, 0.55]), intensity=60.0), pose=m)
+                )
+        if light.night > 0.25:
+            fwd, right = -pose[:3, 2], pose[:3, 0]
+            for side in (-0.75, 0.75):
+                m = look_rotation(fwd + np.array([0.0, 0.0, -0.12]))
+                m[:3, 3] = eye + right * side + np.array([0.0, 0.0, -0.85])
+                self._lights.append(
+                    self.scene.add(
+                        pr.SpotLight(
+                            color=np.array([1.0, 0.95, 0.85]),
+                            intensity=400.0,
+                            innerConeAngle=0.15,
+                            outerConeAngle=0.42,
+                        ),
+                        pose=m,
+                    )
+                )
+            for _, v in near_vehicles[:2]:
+                f = np.array([math.cos(v.yaw_rad), math.sin(v.yaw_rad), -0.08])
+                m = look_rotation(f)
+                m[:3, 3] = [v.center[0] + f[0] * v.length_m / 2, v.center[1] + f[1] * v.length_m / 2, 0.7]
+                self._lights.append(
+                    self.scene.add(
+                        pr.SpotLight(
+                            color=np.array([1.0, 0.95, 0.85]),
+                            intensity=300.0,
+                            innerConeAngle=0.2,
+                            outerConeAngle=0.5,
+                        ),
+                        pose=m,
+                    )
+                )
+
+    def render(
+        self,
+        snapshot: Snapshot,
+        pose: np.ndarray,
+        light: Lighting,
+        *,
+        seed: int = 0,
+        timings: dict[str, float] | None = None,
+    ) -> Frame:
+        """The view from camera `pose` (4x4 world-from-camera, OpenGL axes) of `snapshot` under `light`.
+
+        `timings`, if given, receives seconds spent per stage (scene, rgb+depth, labels, weather).
+        """
+        pr = self._pr
+        t0 = time.perf_counter()
+        self.scene.set_pose(self._camera_node, pose)
+        eye = pose[:2, 3]
+        fwd = -pose[:2, 2] / max(float(np.linalg.norm(pose[:2, 2])), 1e-9)
+        self._focus = np.array(
+            [eye[0] + fwd[0] * 0.6 * SHADOW_HALF_M, eye[1] + fwd[1] * 0.6 * SHADOW_HALF_M, 0.0]
+        )
+        self._draw, self._shadow_draw = self._cull(eye, fwd, self._focus[:2])
+        n_static = len(self._draw)
+        near = self._place_actors(snapshot, eye, fwd, light)
+        self._shadow_draw = self._shadow_draw + self._draw[n_static:]  # actors cast shadows too
+        self._set_lighting(light, pose, near)
+        self._light_mats = None
+        flags = pr.RenderFlags.NONE
+        if light.sun_intensity > 0.05 and light.night < 0.5:
+            flags |= pr.RenderFlags.SHADOWS_DIRECTIONAL
+        t1 = time.perf_counter()
+        seg, depth = self._gl.render(self.scene, flags=pr.RenderFlags.SEG, seg_node_map=self._seg)
+        depth = np.asarray(depth, dtype=np.float32)
+        labels = seg[:, :, 0].copy()
+        labels[depth == 0] = classes.ID["Sky"]
+        t2 = time.perf_counter()
+        self._labels_drawn = self._samples == 0  # multisampled depth cannot be reused
+        try:
+            color, _ = self._gl.render(self.scene, flags=flags)
+        finally:
+            self._labels_drawn = False
+        t3 = time.perf_counter()
+        rgb = compose(
+            color,
+            depth,
+            light,
+            fy=self.camera.fx,
+            cy=self.camera.height / 2.0,
+            rng=np.random.default_rng(seed),
+            pitch_rad=math.radians(self.camera.pitch_deg),
+        )
+        if timings is not None:
+            t4 = time.perf_counter()
+            for stage, dt in (
+                ("scene", t1 - t0),
+                ("labels_depth", t2 - t1),
+                ("rgb", t3 - t2),
+                ("weather", t4 - t3),
+            ):
+                timings[stage] = timings.get(stage, 0.0) + dt
+        return Frame(rgb=rgb, labels=labels, depth=depth)
+
+    def close(self) -> None:
+        """Release the GL context. Safe to call twice."""
+        if getattr(self, "_gl", None) is not None:
+            self._gl.delete()
+            self._gl = None
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

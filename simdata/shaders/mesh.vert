@@ -1,0 +1,60 @@
+#version 330 core
+// World shader, vertex stage. Attribute locations and uniform names are the ones
+// pyrender's renderer binds (it passes the *_LOC defines).
+layout(location = 0) in vec3 position;
+#ifdef NORMAL_LOC
+layout(location = NORMAL_LOC) in vec3 normal;
+#endif
+#ifdef TEXCOORD_0_LOC
+layout(location = TEXCOORD_0_LOC) in vec2 texcoord_0;
+#endif
+#ifdef TEXCOORD_1_LOC
+layout(location = TEXCOORD_1_LOC) in vec2 texcoord_1;
+#endif
+#ifdef COLOR_0_LOC
+// (class id / 255, roughness, wet darkening, paint flag)
+layout(location = COLOR_0_LOC) in vec4 color_0;
+#endif
+layout(location = INST_M_LOC) in mat4 inst_m;
+
+uniform mat4 M;
+uniform mat4 V;
+uniform mat4 P;
+
+out vec3 frag_position;
+out vec3 frag_normal;
+out vec2 uv_0;
+out vec2 uv_1;
+flat out vec4 surface;
+// the label pass runs first and leaves its depth for this pass (tested with <=), so both
+// must compute positions bit for bit alike
+invariant gl_Position;
+
+void main()
+{
+    mat4 model = M * inst_m;
+    vec4 world = model * vec4(position, 1.0);
+    gl_Position = P * (V * world);
+    frag_position = world.xyz;
+#ifdef NORMAL_LOC
+    // our models are rigid (rotation + translation), so the upper 3x3 rotates normals
+    frag_normal = mat3(model) * normal;
+#else
+    frag_normal = vec3(0.0, 0.0, 1.0);
+#endif
+#ifdef TEXCOORD_0_LOC
+    uv_0 = texcoord_0;
+#else
+    uv_0 = vec2(0.0);
+#endif
+#ifdef TEXCOORD_1_LOC
+    uv_1 = texcoord_1;
+#else
+    uv_1 = vec2(0.0);
+#endif
+#ifdef COLOR_0_LOC
+    surface = color_0;
+#else
+    surface = vec4(0.0, 0.8, 0.0, 1.0);
+#endif
+}
