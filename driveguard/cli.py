@@ -13,7 +13,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="driveguard",
         description="Restore attacked camera frames with the DriveGuard autoencoders. "
-                    "Training and evaluation are not built yet; see README.md, 'Status'.")
+        "Training and evaluation are not built yet; see README.md, 'Status'.",
+    )
     parser.add_argument("--version", action="version", version=f"driveguard {__version__}")
     parser.add_subparsers(dest="command", metavar="COMMAND")
     return parser

@@ -158,9 +158,10 @@ def person_shape(height_m: float = 1.75) -> dict[str, MeshData]:
     parts = {name: MeshData() for name in PERSON_PARTS}
     s = height_m / 1.75
     for side in (-1, 1):
-        add_box(parts["trousers"], (0.0, side * 0.1 * s, 0.45 * s), (0.16 * s, 0.14 * s, 0.9 * s))
+        # the legs touch at the middle, so a person has no see-through gap at hip height
+        add_box(parts["trousers"], (0.0, side * 0.085 * s, 0.46 * s), (0.17 * s, 0.18 * s, 0.92 * s))
         add_box(parts["shirt"], (0.0, side * 0.25 * s, 1.15 * s), (0.12 * s, 0.1 * s, 0.6 * s))
-    add_box(parts["shirt"], (0.0, 0.0, 1.17 * s), (0.24 * s, 0.4 * s, 0.58 * s))
+    add_box(parts["shirt"], (0.0, 0.0, 1.15 * s), (0.24 * s, 0.4 * s, 0.62 * s))
     add_sphere(parts["skin"], (0.0, 0.0, 1.6 * s), 0.12 * s, subdivisions=1, squash=1.15)
     return parts
 

@@ -50,40 +50,114 @@ def _cmd_towns(args: argparse.Namespace) -> int:
     from simdata.towns import build_towns, plan_towns  # noqa: PLC0415 - keeps --help fast
 
     if args.towns is None and not args.imports:
-        raise ValueError("say how many towns to build with --towns N (N >= 1), "
-                         "or give --import FILE")
-    specs = plan_towns(args.towns or 0, seed=args.seed, styles=args.style,
-                       imports=[Path(p) for p in args.imports], import_style=args.import_style)
+        raise ValueError("say how many towns to build with --towns N (N >= 1), or give --import FILE")
+    specs = plan_towns(
+        args.towns or 0,
+        seed=args.seed,
+        styles=args.style,
+        imports=[Path(p) for p in args.imports],
+        import_style=args.import_style,
+    )
     start = time.perf_counter()
     built_count = 0
     with tqdm(total=len(specs), desc="towns", unit="town", disable=args.quiet) as bar:
+
         def done(info: dict, built: bool) -> None:
             nonlocal built_count
             built_count += built
             bar.set_postfix_str(f"{info['id']} {'built' if built else 'kept'}")
             bar.update(1)
-        infos = build_towns(specs, Path(args.out), overwrite=args.overwrite,
-                            workers=args.workers, on_done=done)
+
+        infos = build_towns(
+            specs, Path(args.out), overwrite=args.overwrite, workers=args.workers, on_done=done
+        )
     elapsed = time.perf_counter() - start
     if not args.quiet:
-        header = (f"{'town':8s} {'style':10s} {'road km':>8s} {'junct.':>7s} {'lights':>7s} "
-                  f"{'cross.':>7s} {'lanes':>5s} {'km2':>6s} {'vehicles':>9s} {'persons':>8s}")
+        header = (
+            f"{'town':8s} {'style':10s} {'road km':>8s} {'junct.':>7s} {'lights':>7s} "
+            f"{'cross.':>7s} {'lanes':>5s} {'km2':>6s} {'vehicles':>9s} {'persons':>8s}"
+        )
         print(header)
         for info in infos:
             s = info["stats"]
             routes = s["routes"]
             vehicles = sum(v for k, v in routes.items() if k != "pedestrians")
-            print(f"{info['id']:8s} {info['style']:10s} {s['road_km']:8.2f} {s['junctions']:7d} "
-                  f"{s['traffic_lights']:7d} {s['crossings']:7d} {s['max_lanes']:5d} "
-                  f"{s['area_km2']:6.2f} {vehicles:9d} {routes.get('pedestrians', 0):8d}")
-        print(f"{built_count} built, {len(infos) - built_count} already complete, "
-              f"in {elapsed:.1f} s -> {args.out}")
+            print(
+                f"{info['id']:8s} {info['style']:10s} {s['road_km']:8.2f} {s['junctions']:7d} "
+                f"{s['traffic_lights']:7d} {s['crossings']:7d} {s['max_lanes']:5d} "
+                f"{s['area_km2']:6.2f} {vehicles:9d} {routes.get('pedestrians', 0):8d}"
+            )
+        print(
+            f"{built_count} built, {len(infos) - built_count} already complete, "
+            f"in {elapsed:.1f} s -> {args.out}"
+        )
+    return 0
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value:g}")
+    return value
+
+
+def size_arg(text: str) -> tuple[int, int]:
+    from simdata.camera import parse_size  # noqa: PLC0415
+
+    try:
+        return parse_size(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _cmd_record(args: argparse.Namespace) -> int:
+    from simdata.episode import RecordConfig, load_world, record_episode  # noqa: PLC0415
+
+    config = RecordConfig(
+        frames=args.frames,
+        fps=args.fps,
+        width=args.size[0],
+        height=args.size[1],
+        fov_deg=args.fov_deg,
+        weather=args.weather,
+        seed=args.seed,
+        warmup_s=args.warmup_s,
+        antialias=args.antialias,
+    )
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise FileExistsError(
+            f"{out} already exists; choose another --out, or pass --overwrite "
+            "to replace it once the new episode is complete"
+        )
+    world = load_world(Path(args.town))
+    with tqdm(total=config.frames, desc="frames", unit="frame", disable=args.quiet) as bar:
+        path = record_episode(args.town, out, config, world=world, on_frame=lambda _i: bar.update(1))
+    if not args.quiet:
+        print(f"wrote {config.frames} frames to {path}")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from simdata.bench import format_report, run_bench  # noqa: PLC0415
+
+    result = run_bench(
+        size=args.size,
+        frames=args.frames,
+        town_dir=Path(args.town) if args.town else None,
+        weather=args.weather,
+    )
+    print(format_report(result))
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="simdata", description="Synthetic driving data: SUMO towns rendered in 3D.")
+        prog="simdata", description="Synthetic driving data: SUMO towns rendered in 3D."
+    )
     parser.add_argument("--version", action="version", version=f"simdata {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log what is done")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -91,36 +165,95 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("styles", help="list the town styles")
     p.set_defaults(func=_cmd_styles)
 
-    p = sub.add_parser("towns", help="build towns: SUMO networks and traffic routes",
-                       description="Build towns into DIR/townNN. town01..town05 take the five "
-                                   "styles in order; later towns reuse them with new seeds. "
-                                   "Complete towns are kept on a rerun.")
+    p = sub.add_parser(
+        "towns",
+        help="build towns: SUMO networks and traffic routes",
+        description="Build towns into DIR/townNN. town01..town05 take the five "
+        "styles in order; later towns reuse them with new seeds. "
+        "Complete towns are kept on a rerun.",
+    )
     p.add_argument("--towns", type=positive_int, metavar="N", help="how many towns to generate")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to build the towns in")
-    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S",
-                   help="base seed (default 0)")
-    p.add_argument("--style", action="append", default=[], metavar="NAME",
-                   help="only these styles, cycled (repeatable; see `simdata styles`)")
-    p.add_argument("--import", dest="imports", action="append", default=[], metavar="FILE",
-                   help="also make a town from a SUMO .net.xml or OpenStreetMap .osm file "
-                        "(repeatable); numbered after the generated towns")
-    p.add_argument("--import-style", default="downtown", metavar="NAME",
-                   help="style whose roadside and traffic numbers imported towns use "
-                        "(default downtown)")
-    p.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1),
-                   metavar="W", help="towns built at once (default: 2 or the core count)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace towns in DIR that were built from another recipe or seed")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="base seed (default 0)")
+    p.add_argument(
+        "--style",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="only these styles, cycled (repeatable; see `simdata styles`)",
+    )
+    p.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="also make a town from a SUMO .net.xml or OpenStreetMap .osm file "
+        "(repeatable); numbered after the generated towns",
+    )
+    p.add_argument(
+        "--import-style",
+        default="downtown",
+        metavar="NAME",
+        help="style whose roadside and traffic numbers imported towns use (default downtown)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=min(2, os.cpu_count() or 1),
+        metavar="W",
+        help="towns built at once (default: 2 or the core count)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace towns in DIR that were built from another recipe or seed",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_cmd_towns)
+
+    p = sub.add_parser(
+        "record",
+        help="record one episode of a town in the dataset format",
+        description="Run a town's traffic with an ego car and write one episode: "
+        "RGB, labels, depth and per-frame metadata.",
+    )
+    p.add_argument("--town", required=True, metavar="TOWN_DIR", help="a folder built by `simdata towns`")
+    p.add_argument("--out", required=True, metavar="EPISODE_DIR", help="the episode folder to write")
+    p.add_argument("--frames", type=positive_int, default=200, metavar="N", help="frames (default 200)")
+    p.add_argument("--fps", type=positive_float, default=10.0, help="frames per second (default 10)")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="default 512x256")
+    p.add_argument("--fov-deg", type=positive_float, default=90.0, help="horizontal field of view")
+    p.add_argument(
+        "--weather",
+        default="dynamic",
+        metavar="PRESET|dynamic",
+        help="a preset such as ClearNoon or HardRainNight, or dynamic (default)",
+    )
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S")
+    p.add_argument(
+        "--warmup-s", type=float, default=120.0, help="traffic seconds before frame 0 (default 120)"
+    )
+    p.add_argument("--antialias", action="store_true", help="4x multisampled RGB (slower)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing episode folder")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_record)
+
+    p = sub.add_parser("bench", help="frames per second of sim + render, per stage")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
+    p.add_argument("--frames", type=positive_int, default=100, metavar="N")
+    p.add_argument("--town", metavar="TOWN_DIR", help="a built town (default: a fresh downtown)")
+    p.add_argument("--weather", default="ClearNoon", metavar="PRESET")
+    p.set_defaults(func=_cmd_bench)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
     if args.command is None:
         parser.print_help()
         return 2
@@ -130,8 +263,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"simdata {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"simdata {args.command}: interrupted; complete towns are kept, rerun to finish",
-              file=sys.stderr)
+        print(
+            f"simdata {args.command}: interrupted; complete towns are kept, rerun to finish", file=sys.stderr
+        )
         return 130
 
 

@@ -171,18 +171,25 @@ class Network:
 
     def driving_lanes(self) -> list[Lane]:
         """Lanes of normal edges that motor vehicles use."""
-        return [self.lanes[lane] for e in self.edges_with("normal") for lane in e.lanes
-                if self.lanes[lane].is_driving]
+        return [
+            self.lanes[lane]
+            for e in self.edges_with("normal")
+            for lane in e.lanes
+            if self.lanes[lane].is_driving
+        ]
 
     def sidewalk_lanes(self) -> list[Lane]:
         """Sidewalk lanes of normal edges."""
-        return [self.lanes[lane] for e in self.edges_with("normal") for lane in e.lanes
-                if self.lanes[lane].is_sidewalk]
+        return [
+            self.lanes[lane]
+            for e in self.edges_with("normal")
+            for lane in e.lanes
+            if self.lanes[lane].is_sidewalk
+        ]
 
     def road_edges(self) -> list[Edge]:
         """Normal edges with at least one driving lane."""
-        return [e for e in self.edges_with("normal")
-                if any(self.lanes[lane].is_driving for lane in e.lanes)]
+        return [e for e in self.edges_with("normal") if any(self.lanes[lane].is_driving for lane in e.lanes)]
 
     def stats(self) -> dict[str, float | int]:
         """Size of the town in numbers: km of road, junctions, lights, crossings, area."""
@@ -201,12 +208,14 @@ class Network:
             "lane_km": round(sum(lane.length_m for lane in self.driving_lanes()) / 1000.0, 3),
             "sidewalk_km": round(sum(lane.length_m for lane in self.sidewalk_lanes()) / 1000.0, 3),
             "junctions": sum(1 for n in neighbours.values() if len(n) >= 3),
-            "signalised_junctions": sum(1 for j in self.junctions.values()
-                                        if j.type.startswith("traffic_light")),
+            "signalised_junctions": sum(
+                1 for j in self.junctions.values() if j.type.startswith("traffic_light")
+            ),
             "traffic_lights": len(self.traffic_lights),
             "crossings": len(self.crossings),
-            "max_lanes": max((sum(self.lanes[lane].is_driving for lane in e.lanes)
-                              for e in self.road_edges()), default=0),
+            "max_lanes": max(
+                (sum(self.lanes[lane].is_driving for lane in e.lanes) for e in self.road_edges()), default=0
+            ),
             "area_km2": round((xmax - xmin) * (ymax - ymin) / 1e6, 3),
         }
 
@@ -234,34 +243,51 @@ def read_network(path: str | Path) -> Network:
         lane_ids = []
         for ln in e.getLanes():
             lanes[ln.getID()] = Lane(
-                id=ln.getID(), edge=e.getID(), index=ln.getIndex(), shape=_points(ln.getShape()),
-                width_m=float(ln.getWidth()), speed_mps=float(ln.getSpeed()),
-                length_m=float(ln.getLength()), allowed=frozenset(ln.getPermissions()))
+                id=ln.getID(),
+                edge=e.getID(),
+                index=ln.getIndex(),
+                shape=_points(ln.getShape()),
+                width_m=float(ln.getWidth()),
+                speed_mps=float(ln.getSpeed()),
+                length_m=float(ln.getLength()),
+                allowed=frozenset(ln.getPermissions()),
+            )
             lane_ids.append(ln.getID())
         edges[e.getID()] = Edge(
-            id=e.getID(), function=function, from_junction=e.getFromNode().getID(),
-            to_junction=e.getToNode().getID(), lanes=tuple(lane_ids),
-            priority=int(e.getPriority() or 0), name=e.getName() or "")
+            id=e.getID(),
+            function=function,
+            from_junction=e.getFromNode().getID(),
+            to_junction=e.getToNode().getID(),
+            lanes=tuple(lane_ids),
+            priority=int(e.getPriority() or 0),
+            name=e.getName() or "",
+        )
         if function == "crossing":
             lane = e.getLanes()[0]
             crossings[e.getID()] = Crossing(
-                id=e.getID(), junction=e.getFromNode().getID(), shape=_points(lane.getShape()),
+                id=e.getID(),
+                junction=e.getFromNode().getID(),
+                shape=_points(lane.getShape()),
                 width_m=float(lane.getWidth()),
-                crosses=tuple(c.getID() for c in e.getCrossingEdges()))
+                crosses=tuple(c.getID() for c in e.getCrossingEdges()),
+            )
         elif function == "walkingarea":
             walking_areas[e.getID()] = WalkingArea(
-                id=e.getID(), junction=e.getFromNode().getID(),
-                polygon=_points(e.getLanes()[0].getShape()))
+                id=e.getID(), junction=e.getFromNode().getID(), polygon=_points(e.getLanes()[0].getShape())
+            )
 
     junctions = {}
     for n in net.getNodes():
         if n.getType() == "internal":
             continue
         junctions[n.getID()] = Junction(
-            id=n.getID(), type=n.getType(), position=tuple(float(c) for c in n.getCoord()[:2]),
+            id=n.getID(),
+            type=n.getType(),
+            position=tuple(float(c) for c in n.getCoord()[:2]),
             polygon=_points(n.getShape() or []),
             incoming=tuple(e.getID() for e in n.getIncoming()),
-            outgoing=tuple(e.getID() for e in n.getOutgoing()))
+            outgoing=tuple(e.getID() for e in n.getOutgoing()),
+        )
 
     traffic_lights = {}
     for tl in net.getTrafficLights():
@@ -271,22 +297,37 @@ def read_network(path: str | Path) -> Network:
             for conn in in_lane.getOutgoing():
                 if conn.getToLane() is out_lane and conn.getTLLinkIndex() == index:
                     via = conn.getViaLaneID() or ""
-            links.append(Link(index=int(index), from_lane=in_lane.getID(),
-                              to_lane=out_lane.getID(), via_lane=via))
+            links.append(
+                Link(index=int(index), from_lane=in_lane.getID(), to_lane=out_lane.getID(), via_lane=via)
+            )
             tl_junctions.add(in_lane.getEdge().getToNode().getID())
         traffic_lights[tl.getID()] = TrafficLight(
-            id=tl.getID(), junctions=tuple(sorted(tl_junctions)),
-            links=tuple(sorted(links, key=lambda link: (link.index, link.from_lane))))
+            id=tl.getID(),
+            junctions=tuple(sorted(tl_junctions)),
+            links=tuple(sorted(links, key=lambda link: (link.index, link.from_lane))),
+        )
 
     stop_lines = _stop_lines(lanes, edges, junctions, traffic_lights)
     xmin, ymin, xmax, ymax = (float(v) for v in net.getBoundary())
-    return Network(lanes=lanes, edges=edges, junctions=junctions, crossings=crossings,
-                   walking_areas=walking_areas, traffic_lights=traffic_lights,
-                   stop_lines=stop_lines, bounds=(xmin, ymin, xmax, ymax), source=str(path))
+    return Network(
+        lanes=lanes,
+        edges=edges,
+        junctions=junctions,
+        crossings=crossings,
+        walking_areas=walking_areas,
+        traffic_lights=traffic_lights,
+        stop_lines=stop_lines,
+        bounds=(xmin, ymin, xmax, ymax),
+        source=str(path),
+    )
 
 
-def _stop_lines(lanes: dict[str, Lane], edges: dict[str, Edge], junctions: dict[str, Junction],
-                traffic_lights: dict[str, TrafficLight]) -> tuple[StopLine, ...]:
+def _stop_lines(
+    lanes: dict[str, Lane],
+    edges: dict[str, Edge],
+    junctions: dict[str, Junction],
+    traffic_lights: dict[str, TrafficLight],
+) -> tuple[StopLine, ...]:
     """A stop line at the end of every driving lane that enters a real junction."""
     control: dict[str, tuple[str, list[int]]] = {}
     for tl in traffic_lights.values():
@@ -312,7 +353,14 @@ def _stop_lines(lanes: dict[str, Lane], edges: dict[str, Edge], junctions: dict[
             left_normal = np.array([-direction[1], direction[0]]) / norm
             tls, indices = control.get(lane_id, (None, []))
             half = lane.width_m / 2.0
-            out.append(StopLine(lane=lane_id, junction=junction.id, tls=tls,
-                                link_indices=tuple(sorted(set(indices))),
-                                left=end + half * left_normal, right=end - half * left_normal))
+            out.append(
+                StopLine(
+                    lane=lane_id,
+                    junction=junction.id,
+                    tls=tls,
+                    link_indices=tuple(sorted(set(indices))),
+                    left=end + half * left_normal,
+                    right=end - half * left_normal,
+                )
+            )
     return tuple(out)

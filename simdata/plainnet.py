@@ -82,26 +82,33 @@ def plan_streets(network: NetworkRecipe, seed: int) -> tuple[dict, list[Street]]
     nodes = {}
     for i in range(layout.x_number):
         for j in range(layout.y_number):
-            jitter = rng.uniform(-layout.jitter_m, layout.jitter_m, size=2) if layout.jitter_m \
-                else np.zeros(2)
-            nodes[(i, j)] = (round(i * layout.x_length_m + float(jitter[0]), 2),
-                             round(j * layout.y_length_m + float(jitter[1]), 2))
+            jitter = (
+                rng.uniform(-layout.jitter_m, layout.jitter_m, size=2) if layout.jitter_m else np.zeros(2)
+            )
+            nodes[(i, j)] = (
+                round(i * layout.x_length_m + float(jitter[0]), 2),
+                round(j * layout.y_length_m + float(jitter[1]), 2),
+            )
 
     side_speed = network.speed_kmh / 3.6
     arterial_speed = layout.arterial_speed_kmh / 3.6
     streets = []
-    for (i, j) in sorted(nodes):
+    for i, j in sorted(nodes):
         for di, dj in ((1, 0), (0, 1)):
             other = (i + di, j + dj)
             if other not in nodes:
                 continue
             # a horizontal street lies on row j, a vertical one on column i
             arterial = _is_arterial(j if di else i, layout.arterial_every)
-            streets.append(Street(
-                a=(i, j), b=other,
-                lanes=layout.arterial_lanes if arterial else network.lanes,
-                speed_mps=arterial_speed if arterial else side_speed,
-                priority=3 if arterial else 1))
+            streets.append(
+                Street(
+                    a=(i, j),
+                    b=other,
+                    lanes=layout.arterial_lanes if arterial else network.lanes,
+                    speed_mps=arterial_speed if arterial else side_speed,
+                    priority=3 if arterial else 1,
+                )
+            )
 
     # Remove side streets while the town stays connected.
     n_drop = int(round(layout.drop_fraction * len(streets)))
@@ -128,8 +135,9 @@ def plan_streets(network: NetworkRecipe, seed: int) -> tuple[dict, list[Street]]
         if street.priority > 1:
             continue
         trial = list(streets)
-        trial[index] = Street(street.a, street.b, street.lanes, street.speed_mps,
-                              street.priority, oneway=bool(rng.integers(2)))
+        trial[index] = Street(
+            street.a, street.b, street.lanes, street.speed_mps, street.priority, oneway=bool(rng.integers(2))
+        )
         if _strongly_connected(trial):
             streets = trial
             made += 1
@@ -143,7 +151,7 @@ def write_plain(network: NetworkRecipe, seed: int, nodes_file: Path, edges_file:
     lines = ["<?xml version='1.0' encoding='UTF-8'?>", "<nodes>"]
     for key in sorted(used):
         x, y = nodes[key]
-        lines.append(f"    <node id={quoteattr(_node_id(key))} x=\"{x:.2f}\" y=\"{y:.2f}\"/>")
+        lines.append(f'    <node id={quoteattr(_node_id(key))} x="{x:.2f}" y="{y:.2f}"/>')
     lines.append("</nodes>")
     nodes_file.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
@@ -156,8 +164,9 @@ def write_plain(network: NetworkRecipe, seed: int, nodes_file: Path, edges_file:
             ends.append((s.b, s.a))
         for a, b in ends:
             lines.append(
-                f"    <edge id=\"{_node_id(a)}_{_node_id(b)}\" from=\"{_node_id(a)}\" "
-                f"to=\"{_node_id(b)}\" numLanes=\"{s.lanes}\" speed=\"{s.speed_mps:.2f}\" "
-                f"priority=\"{s.priority}\"/>")
+                f'    <edge id="{_node_id(a)}_{_node_id(b)}" from="{_node_id(a)}" '
+                f'to="{_node_id(b)}" numLanes="{s.lanes}" speed="{s.speed_mps:.2f}" '
+                f'priority="{s.priority}"/>'
+            )
     lines.append("</edges>")
     edges_file.write_text("\n".join(lines) + "\n", encoding="utf-8")

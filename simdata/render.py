@@ -13,6 +13,7 @@ Sky is wherever nothing was drawn, which is where depth is 0.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 import subprocess
@@ -35,6 +36,9 @@ PLATFORMS = ("egl", "osmesa")
 SHADOW_HALF_M = 80.0  # the sun's shadow map covers this far around the view
 SHADOW_TEX_PX = 1024
 POINT_LIGHTS = 6  # street lamps lit near the camera at night
+# our shader divides a light's intensity by 1 + distance^2 [m]
+LAMP_INTENSITY = 18.0
+HEADLIGHT_INTENSITY = 45.0
 VEHICLE_RANGE_M = 150.0
 PERSON_RANGE_M = 80.0
 HEAD_RANGE_M = 90.0
@@ -93,6 +97,7 @@ def _pyrender():
     if platform == "osmesa":
         _stabilise_osmesa_context_key()
     prenderer.MAX_N_LIGHTS = max(prenderer.MAX_N_LIGHTS, POINT_LIGHTS)
+    _patch_gl(prenderer)
     # the shadow map covers only the view's surroundings, so 1024 texels is 0.16 m each;
     # pyrender's 2048 costs a 4-megapixel depth pass per frame on a software rasteriser
     import pyrender.light as plight  # noqa: PLC0415
@@ -100,6 +105,30 @@ def _pyrender():
     plight.SHADOW_TEX_SZ = prenderer.SHADOW_TEX_SZ = SHADOW_TEX_PX
     _PYRENDER = pyrender
     return pyrender
+
+
+_ACTIVE: list = [None]  # the Renderer drawing right now, read by the GL patches below
+
+
+def _patch_gl(prenderer) -> None:
+    """Module-level GL calls of pyrender's renderer that the active Renderer steers:
+    its multisampling choice, and keeping the label pass's depth for the colour pass."""
+    storage, clear, depth_func = (
+        prenderer.glRenderbufferStorageMultisample,
+        prenderer.glClear,
+        prenderer.glDepthFunc,
+    )
+
+    def multisample(target, samples, fmt, width, height):
+        active = _ACTIVE[0]
+        storage(target, active._samples if active is not None else samples, fmt, width, height)
+
+    def reusing_depth() -> bool:
+        return _ACTIVE[0] is not None and _ACTIVE[0]._reuse_depth
+
+    prenderer.glRenderbufferStorageMultisample = multisample
+    prenderer.glClear = lambda mask: clear(mask & ~prenderer.GL_DEPTH_BUFFER_BIT if reusing_depth() else mask)
+    prenderer.glDepthFunc = lambda func: depth_func(prenderer.GL_LEQUAL if reusing_depth() else func)
 
 
 def _stabilise_osmesa_context_key() -> None:
@@ -112,7 +141,9 @@ def _stabilise_osmesa_context_key() -> None:
 
     def stable(context=None):
         ctx = original(context)
-        return ctx if isinstance(ctx, int) else getattr(ctx, "value", ctx)
+        if isinstance(ctx, int):
+            return ctx
+        return ctypes.cast(ctx, ctypes.c_void_p).value  # the pointer's address
 
     contextdata.getContext = stable
 
@@ -388,13 +419,6 @@ class Renderer:
                 return super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
 
         inner._program_cache = WorldShaders()
-        samples = self._samples
-        storage = prenderer.glRenderbufferStorageMultisample
-
-        def multisample(target, _samples, fmt, width, height):
-            storage(target, samples, fmt, width, height)
-
-        prenderer.glRenderbufferStorageMultisample = multisample
         renderer = self
 
         def light_matrices(scene, light_node, flags):
@@ -432,13 +456,6 @@ class Renderer:
                 renderer._reuse_depth = False
 
         inner._forward_pass = forward_pass
-        clear, depth_func = prenderer.glClear, prenderer.glDepthFunc
-        prenderer.glClear = lambda mask: clear(
-            mask & ~prenderer.GL_DEPTH_BUFFER_BIT if renderer._reuse_depth else mask
-        )
-        prenderer.glDepthFunc = lambda func: depth_func(
-            prenderer.GL_LEQUAL if renderer._reuse_depth else func
-        )
         self._reuse_depth = False
         self._labels_drawn = False
         inner._sorted_mesh_nodes = lambda scene: (
@@ -534,7 +551,9 @@ class Renderer:
                 m = np.eye(4)
                 m[:3, 3] = self.world.lamps[i]
                 self._lights.append(
-                    self.scene.add(pr.PointLight(color=np.array([1.0, 0.82, 0.55]), intensity=60.0), pose=m)
+                    self.scene.add(
+                        pr.PointLight(color=np.array([1.0, 0.82, 0.55]), intensity=LAMP_INTENSITY), pose=m
+                    )
                 )
         if light.night > 0.25:
             fwd, right = -pose[:3, 2], pose[:3, 0]
@@ -545,7 +564,7 @@ class Renderer:
                     self.scene.add(
                         pr.SpotLight(
                             color=np.array([1.0, 0.95, 0.85]),
-                            intensity=400.0,
+                            intensity=HEADLIGHT_INTENSITY,
                             innerConeAngle=0.15,
                             outerConeAngle=0.42,
                         ),
@@ -560,7 +579,7 @@ class Renderer:
                     self.scene.add(
                         pr.SpotLight(
                             color=np.array([1.0, 0.95, 0.85]),
-                            intensity=300.0,
+                            intensity=HEADLIGHT_INTENSITY * 0.8,
                             innerConeAngle=0.2,
                             outerConeAngle=0.5,
                         ),
@@ -581,6 +600,13 @@ class Renderer:
 
         `timings`, if given, receives seconds spent per stage (scene, rgb+depth, labels, weather).
         """
+        _ACTIVE[0] = self
+        try:
+            return self._render(snapshot, pose, light, seed, timings)
+        finally:
+            _ACTIVE[0] = None
+
+    def _render(self, snapshot, pose, light, seed, timings) -> Frame:
         pr = self._pr
         t0 = time.perf_counter()
         self.scene.set_pose(self._camera_node, pose)

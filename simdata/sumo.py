@@ -77,15 +77,13 @@ def strip_header(path: Path) -> None:
 
 def netgenerate(args: list[str], output: Path) -> None:
     """Run netgenerate with `args`, writing the network to `output`."""
-    _run([str(binary("netgenerate")), *args, "--output-file", output.name],
-         output.parent, "netgenerate")
+    _run([str(binary("netgenerate")), *args, "--output-file", output.name], output.parent, "netgenerate")
     strip_header(output)
 
 
 def netconvert(args: list[str], output: Path) -> None:
     """Run netconvert with `args`, writing the network to `output`."""
-    _run([str(binary("netconvert")), *args, "--output-file", output.name],
-         output.parent, "netconvert")
+    _run([str(binary("netconvert")), *args, "--output-file", output.name], output.parent, "netconvert")
     strip_header(output)
 
 
@@ -96,8 +94,17 @@ def random_trips(args: list[str], net: Path, routes: Path) -> None:
     """
     binary("duarouter")  # randomTrips calls it; fail early with the install hint
     trips = routes.with_name(routes.name.replace(".rou.xml", ".trips.xml"))
-    cmd = [sys.executable, str(tool("randomTrips.py")), "--net-file", net.name,
-           "--output-trip-file", trips.name, "--route-file", routes.name, *args]
+    cmd = [
+        sys.executable,
+        str(tool("randomTrips.py")),
+        "--net-file",
+        net.name,
+        "--output-trip-file",
+        trips.name,
+        "--route-file",
+        routes.name,
+        *args,
+    ]
     try:
         _run(cmd, routes.parent, f"randomTrips for {routes.name}")
     finally:

@@ -47,8 +47,14 @@ IMPORT_SUFFIXES = (".net.xml", ".net.xml.gz", ".osm", ".osm.xml", ".osm.gz", ".o
 # Vehicle types, one per kind. Sizes are SUMO's defaults for the class; colours are chosen
 # per vehicle by the world builder, so none is set here.
 VTYPES = {
-    "passenger": dict(vClass="passenger", length="4.6", width="1.8", height="1.5",
-                      minGap="2.0", speedFactor="normc(1,0.1,0.8,1.2)"),
+    "passenger": dict(
+        vClass="passenger",
+        length="4.6",
+        width="1.8",
+        height="1.5",
+        minGap="2.0",
+        speedFactor="normc(1,0.1,0.8,1.2)",
+    ),
     "van": dict(vClass="delivery", length="5.8", width="2.0", height="2.5", minGap="2.0"),
     "bus": dict(vClass="bus", length="12.0", width="2.5", height="3.2", minGap="2.5"),
     "truck": dict(vClass="truck", length="8.5", width="2.45", height="3.4", minGap="2.5"),
@@ -67,8 +73,13 @@ class TownSpec:
 
     def identity(self) -> dict[str, Any]:
         """What makes two builds the same build (compared on rerun)."""
-        out: dict[str, Any] = {"id": self.id, "style": self.recipe.name, "seed": self.seed,
-                               "recipe": self.recipe.to_dict(), "generator": __version__}
+        out: dict[str, Any] = {
+            "id": self.id,
+            "style": self.recipe.name,
+            "seed": self.seed,
+            "recipe": self.recipe.to_dict(),
+            "generator": __version__,
+        }
         if self.source is not None:
             out["source"] = {"file": self.source.name, "sha256": _sha256(self.source)}
         return out
@@ -79,21 +90,29 @@ def _sha256(path: Path) -> str:
 
 
 def import_kind(path: Path) -> str:
-    """"net" or "osm" for a network file given to --import; raises for anything else."""
+    """ "net" or "osm" for a network file given to --import; raises for anything else."""
     if not path.exists():
-        raise FileNotFoundError(f"import file {path} does not exist; give a SUMO .net.xml or an "
-                                "OpenStreetMap .osm file")
+        raise FileNotFoundError(
+            f"import file {path} does not exist; give a SUMO .net.xml or an OpenStreetMap .osm file"
+        )
     if not path.is_file():
         raise ValueError(f"import file {path} is not a file")
     name = path.name.lower()
     if not name.endswith(IMPORT_SUFFIXES):
-        raise ValueError(f"import file {path} is neither a SUMO network nor an OpenStreetMap "
-                         f"file; expected a name ending in one of {', '.join(IMPORT_SUFFIXES)}")
+        raise ValueError(
+            f"import file {path} is neither a SUMO network nor an OpenStreetMap "
+            f"file; expected a name ending in one of {', '.join(IMPORT_SUFFIXES)}"
+        )
     return "net" if ".net.xml" in name else "osm"
 
 
-def plan_towns(n_towns: int, seed: int = 0, styles: Sequence[str] = (),
-               imports: Sequence[Path] = (), import_style: str = "downtown") -> list[TownSpec]:
+def plan_towns(
+    n_towns: int,
+    seed: int = 0,
+    styles: Sequence[str] = (),
+    imports: Sequence[Path] = (),
+    import_style: str = "downtown",
+) -> list[TownSpec]:
     """The towns `simdata towns` builds: n generated towns, then one per imported file.
 
     Args:
@@ -119,33 +138,46 @@ def plan_towns(n_towns: int, seed: int = 0, styles: Sequence[str] = (),
     for offset, path in enumerate(imports, start=1):
         import_kind(Path(path))
         number = n_towns + offset
-        specs.append(TownSpec(town_id(number), style, town_seed(seed, number),
-                              source=Path(path).resolve()))
+        specs.append(TownSpec(town_id(number), style, town_seed(seed, number), source=Path(path).resolve()))
     return specs
 
 
 def _common_network_options(net: NetworkRecipe) -> list[str]:
     """Pedestrian infrastructure and junction shape, shared by netgenerate and netconvert."""
     return [
-        "--default.sidewalk-width", f"{net.sidewalk_width_m}",
-        "--default.crossing-width", f"{net.crossing_width_m}",
-        "--default.junctions.radius", f"{net.junction_radius_m}",
-        "--sidewalks.guess", "--sidewalks.guess.min-speed", "0",
-        "--sidewalks.guess.max-speed", "100",
-        "--crossings.guess", "--walkingareas",
-        "--junctions.corner-detail", "5",
+        "--default.sidewalk-width",
+        f"{net.sidewalk_width_m}",
+        "--default.crossing-width",
+        f"{net.crossing_width_m}",
+        "--default.junctions.radius",
+        f"{net.junction_radius_m}",
+        "--sidewalks.guess",
+        "--sidewalks.guess.min-speed",
+        "0",
+        "--sidewalks.guess.max-speed",
+        "100",
+        "--crossings.guess",
+        "--walkingareas",
+        "--junctions.corner-detail",
+        "5",
         "--no-turnarounds.except-deadend",
     ]
 
 
 def _generated_network_options(net: NetworkRecipe, seed: int) -> list[str]:
     return [
-        "--seed", str(seed),
-        "--default.lanenumber", str(net.lanes),
-        "--default.speed", f"{net.speed_kmh / 3.6:.4f}",
-        "--default.lanewidth", f"{net.lane_width_m}",
+        "--seed",
+        str(seed),
+        "--default.lanenumber",
+        str(net.lanes),
+        "--default.speed",
+        f"{net.speed_kmh / 3.6:.4f}",
+        "--default.lanewidth",
+        f"{net.lane_width_m}",
         # SUMO takes this threshold in m/s
-        "--tls.guess", "--tls.guess.threshold", f"{net.tls_threshold_kmh / 3.6:.4f}",
+        "--tls.guess",
+        "--tls.guess.threshold",
+        f"{net.tls_threshold_kmh / 3.6:.4f}",
         *_common_network_options(net),
     ]
 
@@ -156,42 +188,89 @@ def build_network(spec: TownSpec, folder: Path) -> None:
     output = folder / NET_FILE
     if spec.source is not None:
         kind = import_kind(spec.source)
-        local = folder / ("source" + spec.source.name[spec.source.name.lower().index(
-            ".net.xml" if kind == "net" else ".osm"):])
+        local = folder / (
+            "source"
+            + spec.source.name[spec.source.name.lower().index(".net.xml" if kind == "net" else ".osm") :]
+        )
         shutil.copyfile(spec.source, local)
         if kind == "net":
             args = ["--sumo-net-file", local.name]
         else:
-            args = ["--osm-files", local.name, "--geometry.remove", "--roundabouts.guess",
-                    "--ramps.guess", "--junctions.join", "--tls.guess-signals",
-                    "--tls.discard-simple", "--tls.join", "--remove-edges.isolated",
-                    "--keep-edges.by-vclass", "passenger"]
+            args = [
+                "--osm-files",
+                local.name,
+                "--geometry.remove",
+                "--roundabouts.guess",
+                "--ramps.guess",
+                "--junctions.join",
+                "--tls.guess-signals",
+                "--tls.discard-simple",
+                "--tls.join",
+                "--remove-edges.isolated",
+                "--keep-edges.by-vclass",
+                "passenger",
+            ]
         try:
             sumo.netconvert([*args, *_common_network_options(net)], output)
         except sumo.SumoError as err:
-            raise ValueError(f"import file {spec.source} could not be converted to a network; "
-                             f"is it a valid SUMO or OpenStreetMap file?\n{err}") from err
+            raise ValueError(
+                f"import file {spec.source} could not be converted to a network; "
+                f"is it a valid SUMO or OpenStreetMap file?\n{err}"
+            ) from err
         return
     layout = net.layout
     options = _generated_network_options(net, spec.seed)
     if net.generator == "grid":
-        sumo.netgenerate(["--grid", "--grid.x-number", str(layout.x_number),
-                          "--grid.y-number", str(layout.y_number),
-                          "--grid.x-length", f"{layout.x_length_m}",
-                          "--grid.y-length", f"{layout.y_length_m}",
-                          "--grid.attach-length", f"{layout.attach_length_m}", *options], output)
+        sumo.netgenerate(
+            [
+                "--grid",
+                "--grid.x-number",
+                str(layout.x_number),
+                "--grid.y-number",
+                str(layout.y_number),
+                "--grid.x-length",
+                f"{layout.x_length_m}",
+                "--grid.y-length",
+                f"{layout.y_length_m}",
+                "--grid.attach-length",
+                f"{layout.attach_length_m}",
+                *options,
+            ],
+            output,
+        )
     elif net.generator == "spider":
-        sumo.netgenerate(["--spider", "--spider.arm-number", str(layout.arms),
-                          "--spider.circle-number", str(layout.circles),
-                          "--spider.space-radius", f"{layout.ring_spacing_m}",
-                          *(["--spider.omit-center"] if layout.omit_center else []),
-                          *options], output)
+        sumo.netgenerate(
+            [
+                "--spider",
+                "--spider.arm-number",
+                str(layout.arms),
+                "--spider.circle-number",
+                str(layout.circles),
+                "--spider.space-radius",
+                f"{layout.ring_spacing_m}",
+                *(["--spider.omit-center"] if layout.omit_center else []),
+                *options,
+            ],
+            output,
+        )
     elif net.generator == "random":
-        sumo.netgenerate(["--rand", "--rand.iterations", str(layout.iterations),
-                          "--rand.min-distance", f"{layout.min_distance_m}",
-                          "--rand.max-distance", f"{layout.max_distance_m}",
-                          "--rand.connectivity", f"{layout.connectivity}",
-                          "--rand.min-angle", f"{layout.min_angle_deg}", *options], output)
+        sumo.netgenerate(
+            [
+                "--rand",
+                "--rand.iterations",
+                str(layout.iterations),
+                "--rand.min-distance",
+                f"{layout.min_distance_m}",
+                "--rand.max-distance",
+                f"{layout.max_distance_m}",
+                "--rand.connectivity",
+                f"{layout.connectivity}",
+                "--rand.min-angle",
+                f"{layout.min_angle_deg}",
+                *options,
+            ],
+            output,
+        )
     elif net.generator == "plain":
         write_plain(net, spec.seed, folder / NODES_FILE, folder / EDGES_FILE)
         sumo.netconvert(["--node-files", NODES_FILE, "--edge-files", EDGES_FILE, *options], output)
@@ -213,29 +292,73 @@ def build_demand(spec: TownSpec, folder: Path) -> list[str]:
     demand = spec.recipe.demand
     write_vtypes(folder / VTYPES_FILE)
     net = folder / NET_FILE
-    common = ["--begin", "0", "--end", f"{demand.duration_s}", "--random-depart",
-              "--random-departpos", "--random-arrivalpos", "--remove-loops",
-              "--additional-files", VTYPES_FILE]
+    common = [
+        "--begin",
+        "0",
+        "--end",
+        f"{demand.duration_s}",
+        "--random-depart",
+        "--random-departpos",
+        "--random-arrivalpos",
+        "--remove-loops",
+        "--additional-files",
+        VTYPES_FILE,
+    ]
     jobs = []
     for k, (kind, vclass) in enumerate(VEHICLE_CLASSES.items()):
         rate = getattr(demand, f"{kind}_per_hour")
         if rate <= 0:
             continue
-        jobs.append((kind, [
-            *common, "--seed", str(spec.seed + 101 * (k + 1)), "--insertion-rate", f"{rate}",
-            "--prefix", f"{kind}.", "--vclass", vclass, "--min-distance", f"{demand.min_trip_m}",
-            "--fringe-factor", "3", "--validate",
-            "--trip-attributes", f'type="{kind}" departLane="best" departSpeed="max"']))
-    jobs.append(("pedestrians", [
-        *common, "--seed", str(spec.seed + 997), "--pedestrians",
-        "--insertion-rate", f"{demand.pedestrians_per_hour}", "--prefix", "ped.",
-        "--min-distance", f"{demand.min_trip_m / 2}",
-        "--trip-attributes", 'type="pedestrian"']))
+        jobs.append(
+            (
+                kind,
+                [
+                    *common,
+                    "--seed",
+                    str(spec.seed + 101 * (k + 1)),
+                    "--insertion-rate",
+                    f"{rate}",
+                    "--prefix",
+                    f"{kind}.",
+                    "--vclass",
+                    vclass,
+                    "--min-distance",
+                    f"{demand.min_trip_m}",
+                    "--fringe-factor",
+                    "3",
+                    "--validate",
+                    "--trip-attributes",
+                    f'type="{kind}" departLane="best" departSpeed="max"',
+                ],
+            )
+        )
+    jobs.append(
+        (
+            "pedestrians",
+            [
+                *common,
+                "--seed",
+                str(spec.seed + 997),
+                "--pedestrians",
+                "--insertion-rate",
+                f"{demand.pedestrians_per_hour}",
+                "--prefix",
+                "ped.",
+                "--min-distance",
+                f"{demand.min_trip_m / 2}",
+                "--trip-attributes",
+                'type="pedestrian"',
+            ],
+        )
+    )
     names = [ROUTE_FILE.format(kind=kind) for kind, _ in jobs]
     # randomTrips is a Python process that waits on duarouter: run two at a time.
     with ThreadPoolExecutor(max_workers=2) as pool:
-        list(pool.map(lambda job: sumo.random_trips(job[1], net, folder / ROUTE_FILE.format(
-            kind=job[0])), jobs))
+        list(
+            pool.map(
+                lambda job: sumo.random_trips(job[1], net, folder / ROUTE_FILE.format(kind=job[0])), jobs
+            )
+        )
     return names
 
 
@@ -284,11 +407,9 @@ def _build_into(spec: TownSpec, folder: Path) -> dict[str, Any]:
     route_files = build_demand(spec, folder)
     write_sumocfg(folder, route_files)
     info = spec.identity()
-    info["files"] = {"net": NET_FILE, "sumocfg": SUMOCFG_FILE, "vtypes": VTYPES_FILE,
-                     "routes": route_files}
+    info["files"] = {"net": NET_FILE, "sumocfg": SUMOCFG_FILE, "vtypes": VTYPES_FILE, "routes": route_files}
     info["stats"] = {**network.stats(), "routes": _count_routes(folder, route_files)}
-    (folder / TOWN_JSON).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n",
-                                    encoding="utf-8")
+    (folder / TOWN_JSON).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return info
 
 
@@ -296,8 +417,9 @@ def read_town(folder: Path) -> dict[str, Any]:
     """Load a built town's town.json; raises if the folder is not a complete town."""
     path = Path(folder) / TOWN_JSON
     if not path.is_file():
-        raise FileNotFoundError(f"{folder} is not a built town (no {TOWN_JSON}); build it with "
-                                "`simdata towns --out DIR`")
+        raise FileNotFoundError(
+            f"{folder} is not a built town (no {TOWN_JSON}); build it with `simdata towns --out DIR`"
+        )
     return json.loads(path.read_text(encoding="utf-8"))
 
 
@@ -320,7 +442,8 @@ def build_town(spec: TownSpec, out: Path, overwrite: bool = False) -> tuple[dict
         if not overwrite:
             raise FileExistsError(
                 f"{final} already holds a different town (other recipe, seed or version); "
-                "use another --out folder, or pass --overwrite to replace it")
+                "use another --out folder, or pass --overwrite to replace it"
+            )
     staging = Path(tempfile.mkdtemp(prefix=f".{spec.id}.partial-", dir=out))
     try:
         info = _build_into(spec, staging)
@@ -344,13 +467,18 @@ def check_writable(out: Path) -> None:
         with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
             pass
     except OSError as err:
-        raise PermissionError(f"cannot write to output folder {out}: {err.strerror or err}; "
-                              "choose another folder with --out") from err
+        raise PermissionError(
+            f"cannot write to output folder {out}: {err.strerror or err}; choose another folder with --out"
+        ) from err
 
 
-def build_towns(specs: Sequence[TownSpec], out: Path, overwrite: bool = False, workers: int = 1,
-                on_done: Callable[[dict[str, Any], bool], None] | None = None
-                ) -> list[dict[str, Any]]:
+def build_towns(
+    specs: Sequence[TownSpec],
+    out: Path,
+    overwrite: bool = False,
+    workers: int = 1,
+    on_done: Callable[[dict[str, Any], bool], None] | None = None,
+) -> list[dict[str, Any]]:
     """Build every town in `specs` under `out`, `workers` at a time; returns their town.json."""
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")

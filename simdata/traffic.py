@@ -32,8 +32,10 @@ def _import_libsumo():
     try:
         import libsumo  # noqa: PLC0415 - the one place that loads it
     except ImportError as err:
-        raise ImportError("libsumo is not installed; run `make setup`, or "
-                          "`pip install libsumo==1.28.0` in the active environment") from err
+        raise ImportError(
+            "libsumo is not installed; run `make setup`, or "
+            "`pip install libsumo==1.28.0` in the active environment"
+        ) from err
     return libsumo
 
 
@@ -111,8 +113,9 @@ class Simulation:
 
     _active: Simulation | None = None
 
-    def __init__(self, town_dir: str | Path, *, seed: int = 0, step_length_s: float = 0.1,
-                 warmup_s: float = 0.0) -> None:
+    def __init__(
+        self, town_dir: str | Path, *, seed: int = 0, step_length_s: float = 0.1, warmup_s: float = 0.0
+    ) -> None:
         if not step_length_s > 0:
             raise ValueError(f"step_length_s must be positive, got {step_length_s}")
         if warmup_s < 0:
@@ -121,11 +124,13 @@ class Simulation:
         read_town(town_dir)  # raises with a hint if this is not a built town
         for name in (SUMOCFG_FILE, NET_FILE):
             if not (town_dir / name).is_file():
-                raise FileNotFoundError(f"town folder {town_dir} lacks {name}; rebuild it with "
-                                        "`simdata towns`")
+                raise FileNotFoundError(
+                    f"town folder {town_dir} lacks {name}; rebuild it with `simdata towns`"
+                )
         if Simulation._active is not None:
-            raise RuntimeError("a Simulation is already running in this process (libsumo allows "
-                               "one); close it first")
+            raise RuntimeError(
+                "a Simulation is already running in this process (libsumo allows one); close it first"
+            )
         self.town_dir = town_dir
         self.step_length_s = step_length_s
         self.network = read_network(town_dir / NET_FILE)
@@ -134,9 +139,23 @@ class Simulation:
         self._static: dict[str, tuple[str, str, float, float, float]] = {}
         self._ego: str | None = None
         self._ego_still_s = 0.0
-        self._sumo.start(["sumo", "-c", str(town_dir / SUMOCFG_FILE), "--seed", str(seed),
-                          "--step-length", f"{step_length_s}", "--no-step-log", "true",
-                          "--no-warnings", "true", "--collision.action", "warn"])
+        self._sumo.start(
+            [
+                "sumo",
+                "-c",
+                str(town_dir / SUMOCFG_FILE),
+                "--seed",
+                str(seed),
+                "--step-length",
+                f"{step_length_s}",
+                "--no-step-log",
+                "true",
+                "--no-warnings",
+                "true",
+                "--collision.action",
+                "warn",
+            ]
+        )
         Simulation._active = self
         self._lights = tuple(self._sumo.trafficlight.getIDList())
         n_warm = int(round(warmup_s / step_length_s))
@@ -153,8 +172,9 @@ class Simulation:
     def __enter__(self) -> Simulation:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
     def _require_open(self) -> None:
@@ -167,31 +187,54 @@ class Simulation:
         return self._ego
 
     def _ego_edges(self) -> list[str]:
-        """Normal edges long enough to start on, with a lane that passenger cars may use."""
+        """Normal edges long enough to start on, with a lane that passenger cars may use, not
+        leading to or from a dead end (a fringe road looks out of town)."""
         edges = []
+        neighbours: dict[str, set[str]] = {}
         for edge in self.network.road_edges():
+            neighbours.setdefault(edge.from_junction, set()).add(edge.to_junction)
+            neighbours.setdefault(edge.to_junction, set()).add(edge.from_junction)
+        for edge in self.network.road_edges():
+            if min(len(neighbours[edge.from_junction]), len(neighbours[edge.to_junction])) < 2:
+                continue
             lanes = [self.network.lanes[lane] for lane in edge.lanes]
-            if any(lane.allows("passenger") for lane in lanes) and \
-                    max(lane.length_m for lane in lanes) > 30.0:
+            if (
+                any(lane.allows("passenger") for lane in lanes)
+                and max(lane.length_m for lane in lanes) > 30.0
+            ):
                 edges.append(edge.id)
         return sorted(edges)
 
-    def add_ego(self, vehicle_id: str = EGO_ID, *, edge: str | None = None,
-                type_id: str = "passenger", max_wait_s: float = 30.0) -> str:
+    def add_ego(
+        self,
+        vehicle_id: str = EGO_ID,
+        *,
+        edge: str | None = None,
+        type_id: str = "passenger",
+        max_wait_s: float = 30.0,
+    ) -> str:
         """Insert an ego car (on `edge`, or a random one) and step until it is on the road."""
         self._require_open()
         candidates = self._ego_edges()
         if not candidates:
             raise RuntimeError(f"town {self.town_dir} has no road where an ego car can start")
         if edge is not None and edge not in candidates:
-            raise ValueError(f"edge {edge!r} cannot take an ego car; pick one of the town's "
-                             "road edges longer than 30 m")
+            raise ValueError(
+                f"edge {edge!r} cannot take an ego car; pick one of the town's road edges longer than 30 m"
+            )
         order = [edge] if edge else [candidates[i] for i in self._rng.permutation(len(candidates))]
         for start in order[:10]:
             route_id = f"{vehicle_id}.route.{start}"
             self._sumo.route.add(route_id, [start])
-            self._sumo.vehicle.add(vehicle_id, route_id, typeID=type_id, depart="now",
-                                   departLane="best", departPos="base", departSpeed="0")
+            self._sumo.vehicle.add(
+                vehicle_id,
+                route_id,
+                typeID=type_id,
+                depart="now",
+                departLane="best",
+                departPos="base",
+                departSpeed="0",
+            )
             self._ego = vehicle_id
             if not self._new_destination():
                 self._sumo.vehicle.remove(vehicle_id)
@@ -210,8 +253,10 @@ class Simulation:
         """Make a vehicle already driving in the simulation the ego."""
         self._require_open()
         if vehicle_id not in self._sumo.vehicle.getIDList():
-            raise ValueError(f"vehicle {vehicle_id!r} is not in the simulation at "
-                             f"t={self._sumo.simulation.getTime():.1f} s")
+            raise ValueError(
+                f"vehicle {vehicle_id!r} is not in the simulation at "
+                f"t={self._sumo.simulation.getTime():.1f} s"
+            )
         self._ego = vehicle_id
         self._ego_still_s = 0.0
         return vehicle_id
@@ -265,17 +310,31 @@ class Simulation:
         vehicle = self._sumo.vehicle
         static = self._static.get(vid)
         if static is None:
-            static = (vehicle.getTypeID(vid), vehicle.getVehicleClass(vid), vehicle.getLength(vid),
-                      vehicle.getWidth(vid), vehicle.getHeight(vid))
+            static = (
+                vehicle.getTypeID(vid),
+                vehicle.getVehicleClass(vid),
+                vehicle.getLength(vid),
+                vehicle.getWidth(vid),
+                vehicle.getHeight(vid),
+            )
             self._static[vid] = static
         type_id, vclass, length, width, height = static
         x, y = vehicle.getPosition(vid)
         yaw = yaw_from_sumo_angle(vehicle.getAngle(vid))
         # SUMO reports the front bumper; the box centre is half a length behind it
         cx, cy = x - 0.5 * length * math.cos(yaw), y - 0.5 * length * math.sin(yaw)
-        return VehicleState(id=vid, type=type_id, vclass=vclass, center=(cx, cy, 0.5 * height),
-                            yaw_rad=yaw, length_m=length, width_m=width, height_m=height,
-                            speed_mps=vehicle.getSpeed(vid), signals=vehicle.getSignals(vid))
+        return VehicleState(
+            id=vid,
+            type=type_id,
+            vclass=vclass,
+            center=(cx, cy, 0.5 * height),
+            yaw_rad=yaw,
+            length_m=length,
+            width_m=width,
+            height_m=height,
+            speed_mps=vehicle.getSpeed(vid),
+            signals=vehicle.getSignals(vid),
+        )
 
     def snapshot(self) -> Snapshot:
         """The current state, without stepping."""
@@ -285,11 +344,20 @@ class Simulation:
         vehicles = tuple(self._vehicle(vid) for vid in self._sumo.vehicle.getIDList())
         person = self._sumo.person
         persons = tuple(
-            PersonState(id=pid, position=tuple(person.getPosition(pid)),
-                        yaw_rad=yaw_from_sumo_angle(person.getAngle(pid)),
-                        speed_mps=person.getSpeed(pid))
-            for pid in person.getIDList())
+            PersonState(
+                id=pid,
+                position=tuple(person.getPosition(pid)),
+                yaw_rad=yaw_from_sumo_angle(person.getAngle(pid)),
+                speed_mps=person.getSpeed(pid),
+            )
+            for pid in person.getIDList()
+        )
         lights = {tls: self._sumo.trafficlight.getRedYellowGreenState(tls) for tls in self._lights}
         ego = next((v for v in vehicles if v.id == self._ego), None)
-        return Snapshot(time_s=float(self._sumo.simulation.getTime()), vehicles=vehicles,
-                        persons=persons, lights=lights, ego=ego)
+        return Snapshot(
+            time_s=float(self._sumo.simulation.getTime()),
+            vehicles=vehicles,
+            persons=persons,
+            lights=lights,
+            ego=ego,
+        )

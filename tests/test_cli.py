@@ -7,11 +7,14 @@ import pytest
 from simdata.cli import main
 
 
-@pytest.mark.parametrize("value, message", [
-    ("0", "--towns: must be >= 1, got 0"),
-    ("-2", "--towns: must be >= 1, got -2"),
-    ("five", "--towns: must be a whole number >= 1, got 'five'"),
-])
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("0", "--towns: must be >= 1, got 0"),
+        ("-2", "--towns: must be >= 1, got -2"),
+        ("five", "--towns: must be a whole number >= 1, got 'five'"),
+    ],
+)
 def test_bad_town_counts_are_named(tmp_path, capsys, value, message):
     with pytest.raises(SystemExit) as exit_info:
         main(["towns", "--towns", value, "--out", str(tmp_path / "out")])

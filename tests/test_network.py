@@ -13,8 +13,9 @@ from simdata.towns import NET_FILE
 @pytest.fixture(scope="module", params=["town01", "town05"])
 def nets(request, towns_dir):
     path = towns_dir / request.param / NET_FILE
-    return read_network(path), sumolib.net.readNet(str(path), withInternal=True,
-                                                   withPedestrianConnections=True)
+    return read_network(path), sumolib.net.readNet(
+        str(path), withInternal=True, withPedestrianConnections=True
+    )
 
 
 def test_lanes_are_where_sumolib_says(nets):
@@ -32,15 +33,13 @@ def test_junction_polygons_are_where_sumolib_says(nets):
     for node in ref.getNodes():
         if node.getType() == "internal":
             continue
-        np.testing.assert_allclose(model.junctions[node.getID()].polygon,
-                                   np.array(node.getShape())[:, :2])
+        np.testing.assert_allclose(model.junctions[node.getID()].polygon, np.array(node.getShape())[:, :2])
 
 
 def test_edge_functions_and_pedestrian_areas(nets):
     model, ref = nets
     for function in ("crossing", "walkingarea", "internal"):
-        expected = {e.getID() for e in ref.getEdges(withInternal=True)
-                    if e.getFunction() == function}
+        expected = {e.getID() for e in ref.getEdges(withInternal=True) if e.getFunction() == function}
         assert {e.id for e in model.edges_with(function)} == expected
     assert set(model.crossings) == {e.id for e in model.edges_with("crossing")}
     for crossing in model.crossings.values():
@@ -74,8 +73,7 @@ def test_traffic_light_links_match_sumolib(nets):
     assert controlled
     for stop in controlled:
         tl = model.traffic_lights[stop.tls]
-        assert set(stop.link_indices) <= {link.index for link in tl.links
-                                         if link.from_lane == stop.lane}
+        assert set(stop.link_indices) <= {link.index for link in tl.links if link.from_lane == stop.lane}
 
 
 def test_reading_a_file_that_is_not_a_network_fails_clearly(tmp_path):

@@ -47,16 +47,18 @@ def test_unknown_key_is_rejected_with_the_valid_keys():
         load_recipe('name = "x"\n[network]\nlanez = 2\n', "x.toml")
 
 
-@pytest.mark.parametrize("text, message", [
-    ('name = "x"\n[network]\nlanes = 0\n', "lanes must be between 1 and 5, got 0"),
-    ('name = "x"\n[network]\ngenerator = "hex"\n', "unknown network generator 'hex'"),
-    ('name = "x"\n[network]\nspeed_kmh = "fast"\n', "must be a number, got 'fast'"),
-    ('name = "x"\n[roadside]\nbuilding_height_m = [30, 10]\n', "building_height_m must be"),
-    ('name = "x"\n[demand]\npassenger_per_hour = -5\n', "must be >= 0, got -5"),
-    ('name = "x"\n[network]\ngenerator = "grid"\n[network.layout]\nx_number = 1\n',
-     "at least 2x2"),
-    ('name = "x"\n[network\n', "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('name = "x"\n[network]\nlanes = 0\n', "lanes must be between 1 and 5, got 0"),
+        ('name = "x"\n[network]\ngenerator = "hex"\n', "unknown network generator 'hex'"),
+        ('name = "x"\n[network]\nspeed_kmh = "fast"\n', "must be a number, got 'fast'"),
+        ('name = "x"\n[roadside]\nbuilding_height_m = [30, 10]\n', "building_height_m must be"),
+        ('name = "x"\n[demand]\npassenger_per_hour = -5\n', "must be >= 0, got -5"),
+        ('name = "x"\n[network]\ngenerator = "grid"\n[network.layout]\nx_number = 1\n', "at least 2x2"),
+        ('name = "x"\n[network\n', "not valid TOML"),
+    ],
+)
 def test_bad_recipe_values_name_the_value(text, message):
     with pytest.raises(ValueError, match=message):
         load_recipe(text, "x.toml")

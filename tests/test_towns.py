@@ -36,8 +36,9 @@ def _tiny_osm(path: Path) -> Path:
     nodes, ways = [], []
     for i in range(3):
         for j in range(3):
-            nodes.append(f'<node id="{1 + 3 * i + j}" lat="{52.0 + 0.002 * i:.4f}" '
-                         f'lon="{13.0 + 0.003 * j:.4f}"/>')
+            nodes.append(
+                f'<node id="{1 + 3 * i + j}" lat="{52.0 + 0.002 * i:.4f}" lon="{13.0 + 0.003 * j:.4f}"/>'
+            )
     tags = '<tag k="highway" v="residential"/><tag k="maxspeed" v="30"/>'
     way = 100
     for i in range(3):
@@ -64,8 +65,10 @@ def test_every_style_builds_a_complete_town(towns_dir, number):
     assert routes["passenger"] > 50 and routes["pedestrians"] > 50
     # routes cover the whole demand span, so traffic lasts for many minutes
     duration = info["recipe"]["demand"]["duration_s"]
-    departs = [float(d) for d in re.findall(r'depart="([\d.]+)"',
-                                             (town / ROUTE_FILE.format(kind="passenger")).read_text())]
+    departs = [
+        float(d)
+        for d in re.findall(r'depart="([\d.]+)"', (town / ROUTE_FILE.format(kind="passenger")).read_text())
+    ]
     assert max(departs) > 0.8 * duration
     walks = (town / ROUTE_FILE.format(kind="pedestrians")).read_text()
     assert "<walk " in walks
@@ -99,8 +102,7 @@ def test_same_seed_gives_byte_identical_files(towns_dir, tmp_path):
 def test_another_seed_gives_another_town(towns_dir, tmp_path):
     spec = plan_towns(5, seed=1)[4]
     build_town(spec, tmp_path)
-    assert (tmp_path / "town05" / NET_FILE).read_bytes() != \
-        (towns_dir / "town05" / NET_FILE).read_bytes()
+    assert (tmp_path / "town05" / NET_FILE).read_bytes() != (towns_dir / "town05" / NET_FILE).read_bytes()
 
 
 def test_rerun_keeps_complete_towns_and_refuses_other_recipes(tmp_path):
@@ -154,10 +156,13 @@ def test_import_that_is_not_a_network_fails_and_leaves_nothing(tmp_path):
     assert list(out.iterdir()) == []
 
 
-@pytest.mark.parametrize("name, message", [
-    ("missing.net.xml", "does not exist"),
-    ("picture.png", "neither a SUMO network nor an OpenStreetMap file"),
-])
+@pytest.mark.parametrize(
+    "name, message",
+    [
+        ("missing.net.xml", "does not exist"),
+        ("picture.png", "neither a SUMO network nor an OpenStreetMap file"),
+    ],
+)
 def test_bad_import_file_is_named(tmp_path, name, message):
     path = tmp_path / name
     if name.endswith(".png"):

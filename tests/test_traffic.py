@@ -40,8 +40,7 @@ def test_vehicles_and_persons_move(minute):
 
 def test_traffic_lights_change(minute):
     assert minute[0].lights
-    changed = {tls for a, b in zip(minute, minute[1:]) for tls in a.lights
-               if a.lights[tls] != b.lights[tls]}
+    changed = {tls for a, b in zip(minute, minute[1:]) for tls in a.lights if a.lights[tls] != b.lights[tls]}
     assert len(changed) >= len(minute[0].lights) // 2
     states = {c for snap in minute for s in snap.lights.values() for c in s}
     assert {"r", "G"} <= states or {"r", "g"} <= states
@@ -54,8 +53,7 @@ def test_ego_pose_is_continuous_and_keeps_moving(minute):
     # 0.1 s steps: no jump beyond what 25 m/s would cover (a teleport or a lane jump)
     assert max(steps) < 2.5
     assert sum(steps) > 60.0  # it drove, downtown, with a light every 130 m
-    yaw_steps = [abs(math.remainder(b.yaw_rad - a.yaw_rad, math.tau))
-                 for a, b in zip(egos, egos[1:])]
+    yaw_steps = [abs(math.remainder(b.yaw_rad - a.yaw_rad, math.tau)) for a, b in zip(egos, egos[1:])]
     assert max(yaw_steps) < 0.6
 
 

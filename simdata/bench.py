@@ -1,0 +1,95 @@
+"""`simdata bench`: frames per second of the full loop, per stage, in a default town with traffic."""
+
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from simdata.camera import Camera
+from simdata.dataset import EpisodeWriter
+from simdata.episode import load_world
+from simdata.towns import build_town, plan_towns
+from simdata.traffic import Simulation
+from simdata.weather import lighting, preset
+
+STAGES = ("sim", "scene", "labels_depth", "rgb", "weather", "png")
+
+
+def run_bench(
+    size: tuple[int, int] = (512, 256),
+    frames: int = 100,
+    town_dir: Path | None = None,
+    weather: str = "ClearNoon",
+    warmup_frames: int = 5,
+) -> dict[str, Any]:
+    """Time `frames` frames of sim step + render (+ PNG writing, reported apart). Returns the figures."""
+    from simdata.render import Renderer, select_platform  # noqa: PLC0415
+
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
+    with tempfile.TemporaryDirectory(prefix="simdata-bench-") as tmp:
+        tmp = Path(tmp)
+        if town_dir is None:
+            spec = plan_towns(1, seed=0)[0]  # town01: the downtown grid, the busiest style
+            build_town(spec, tmp)
+            town_dir = tmp / spec.id
+        world, atlas, info = load_world(town_dir)
+        camera = Camera(*size)
+        light = lighting(preset(weather))
+        per_frame: dict[str, list[float]] = {stage: [] for stage in STAGES}
+        with (
+            Simulation(town_dir, seed=1, warmup_s=60.0) as sim,
+            Renderer(world, atlas, camera) as renderer,
+            EpisodeWriter(tmp / "episode") as writer,
+        ):
+            sim.add_ego()
+            for index in range(frames + warmup_frames):
+                t0 = time.perf_counter()
+                snap = sim.step()
+                t1 = time.perf_counter()
+                timings: dict[str, float] = {}
+                e = snap.ego
+                frame = renderer.render(
+                    snap, camera.pose(e.center[0], e.center[1], e.yaw_rad), light, timings=timings
+                )
+                t2 = time.perf_counter()
+                writer.add_frame(frame.rgb, frame.labels, frame.depth, {})
+                t3 = time.perf_counter()
+                if index >= warmup_frames:
+                    per_frame["sim"].append(t1 - t0)
+                    for stage in ("scene", "labels_depth", "rgb", "weather"):
+                        per_frame[stage].append(timings[stage])
+                    per_frame["png"].append(t3 - t2)
+        loop = [sum(per_frame[s][i] for s in STAGES if s != "png") for i in range(frames)]
+    ms = {stage: round(1000 * statistics.median(v), 2) for stage, v in per_frame.items()}
+    return {
+        "size": f"{size[0]}x{size[1]}",
+        "frames": frames,
+        "platform": select_platform(),
+        "town": info["style"],
+        "weather": weather,
+        "median_ms": ms,
+        "fps_sim_render": round(1.0 / statistics.median(loop), 1),
+        "fps_with_png": round(1.0 / statistics.median([a + b for a, b in zip(loop, per_frame["png"])]), 1),
+        "fps_mean_sim_render": round(frames / sum(loop), 1),
+    }
+
+
+def format_report(result: dict[str, Any]) -> str:
+    lines = [
+        f"simdata bench {result['size']}, {result['frames']} frames, {result['platform']}, "
+        f"town {result['town']}, {result['weather']}"
+    ]
+    for stage, value in result["median_ms"].items():
+        lines.append(f"  {stage:13s} {value:8.2f} ms")
+    lines.append(
+        f"  sim+render   {result['fps_sim_render']:8.1f} frames/s (median frame; mean "
+        f"{result['fps_mean_sim_render']})"
+    )
+    lines.append(f"  with PNGs    {result['fps_with_png']:8.1f} frames/s")
+    lines.append(json.dumps(result, sort_keys=True))
+    return "\n".join(lines)

@@ -1,0 +1,237 @@
+"""Records episodes: step the traffic, render the ego camera, write frames in the dataset format.
+
+One frame at a time: sim step -> render -> write. The episode appears under its final name
+only when every frame is written (see simdata.dataset.EpisodeWriter).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from simdata import __version__, classes
+from simdata.camera import Camera
+from simdata.dataset import EpisodeWriter
+from simdata.materials import build_atlas, build_materials
+from simdata.network import read_network
+from simdata.recipe import Recipe
+from simdata.towns import NET_FILE, SUMOCFG_FILE, read_town
+from simdata.traffic import Simulation, Snapshot
+from simdata.weather import PRESETS, DynamicWeather, WeatherParameters, lighting, preset
+from simdata.world import World, build_world
+
+ACTOR_RANGE_M = 120.0
+MIN_VISIBLE_PX = 12
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """What `simdata record` makes."""
+
+    frames: int = 200
+    fps: float = 10.0
+    width: int = 512
+    height: int = 256
+    fov_deg: float = 90.0
+    mount_height_m: float = 1.5
+    # a preset name (ClearNoon, ...) or "dynamic"
+    weather: str = "dynamic"
+    seed: int = 0
+    # traffic runs this long before the first frame, so the streets are busy
+    warmup_s: float = 120.0
+    antialias: bool = False
+
+    def __post_init__(self) -> None:
+        if self.frames < 1:
+            raise ValueError(f"frames must be >= 1, got {self.frames}")
+        if not self.fps > 0:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        if self.fps > 100:
+            raise ValueError(f"fps must be at most 100 (SUMO steps of 10 ms), got {self.fps}")
+        if self.weather != "dynamic" and self.weather not in PRESETS:
+            raise ValueError(
+                f"unknown weather {self.weather!r}; use 'dynamic' or a preset: {', '.join(PRESETS)}"
+            )
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if self.warmup_s < 0:
+            raise ValueError(f"warmup_s must be >= 0, got {self.warmup_s}")
+
+    def camera(self) -> Camera:
+        return Camera(self.width, self.height, fov_deg=self.fov_deg, mount_height_m=self.mount_height_m)
+
+    def weather_at(self) -> Callable[[float], WeatherParameters]:
+        if self.weather == "dynamic":
+            return DynamicWeather(seed=self.seed).at
+        fixed = preset(self.weather)
+        return lambda _t: fixed
+
+
+def check_town(town_dir: Path) -> dict[str, Any]:
+    """town.json of a complete town folder; names what is missing otherwise."""
+    town_dir = Path(town_dir)
+    if not town_dir.is_dir():
+        raise FileNotFoundError(f"town folder {town_dir} does not exist; build towns with `simdata towns`")
+    info = read_town(town_dir)
+    missing = [
+        name
+        for name in (NET_FILE, SUMOCFG_FILE, *info.get("files", {}).get("routes", []))
+        if not (town_dir / name).is_file()
+    ]
+    if missing:
+        raise FileNotFoundError(
+            f"town folder {town_dir} lacks {', '.join(missing)}; rebuild it with `simdata towns --overwrite`"
+        )
+    return info
+
+
+def load_world(town_dir: Path) -> tuple[World, Any, dict[str, Any]]:
+    """The static world, the texture atlas and town.json of a built town."""
+    info = check_town(town_dir)
+    recipe = Recipe.from_dict(info["recipe"])
+    world = build_world(read_network(Path(town_dir) / NET_FILE), recipe, seed=info["seed"])
+    atlas = build_atlas(build_materials(recipe, seed=info["seed"]))
+    return world, atlas, info
+
+
+def _box_corners(center, size, yaw: float) -> np.ndarray:
+    """The 8 corners (8, 3) of an oriented box."""
+    length, width, height = size
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx = np.array([1, 1, -1, -1, 1, 1, -1, -1]) * length / 2
+    dy = np.array([1, -1, -1, 1, 1, -1, -1, 1]) * width / 2
+    dz = np.array([-1, -1, -1, -1, 1, 1, 1, 1]) * height / 2
+    return np.column_stack([center[0] + c * dx - s * dy, center[1] + s * dx + c * dy, center[2] + dz])
+
+
+def visible_actors(
+    snapshot: Snapshot, camera: Camera, pose: np.ndarray, labels: np.ndarray, depth: np.ndarray
+) -> list[dict[str, Any]]:
+    """Vehicles and persons seen in this frame: id, class, 3D box, 2D box (x0, y0, x1, y1) and pixels.
+
+    An actor counts as visible when at least MIN_VISIBLE_PX pixels of its class, at its
+    depth, fall inside its projected box.
+    """
+    ego = snapshot.ego.id if snapshot.ego is not None else None
+    boxes = [
+        (v.id, "Vehicles", v.center, (v.length_m, v.width_m, v.height_m), v.yaw_rad)
+        for v in snapshot.vehicles
+        if v.id != ego
+    ]
+    boxes += [
+        (p.id, "Pedestrian", (p.position[0], p.position[1], 0.875), (0.5, 0.6, 1.75), p.yaw_rad)
+        for p in snapshot.persons
+    ]
+    eye = pose[:3, 3]
+    out = []
+    h, w = labels.shape
+    for actor_id, class_name, center, size, yaw in boxes:
+        if math.dist(center[:2], eye[:2]) > ACTOR_RANGE_M:
+            continue
+        uv, z = camera.project(pose, _box_corners(center, size, yaw))
+        if (z <= camera.near_m).any():
+            continue
+        x0, y0 = np.floor(uv.min(axis=0)).astype(int)
+        x1, y1 = np.ceil(uv.max(axis=0)).astype(int)
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        cid = classes.ID[class_name]
+        window = (
+            (labels[y0:y1, x0:x1] == cid)
+            & (depth[y0:y1, x0:x1] >= z.min() - 1.0)
+            & (depth[y0:y1, x0:x1] <= z.max() + 1.0)
+        )
+        pixels = int(window.sum())
+        if pixels < MIN_VISIBLE_PX:
+            continue
+        out.append(
+            {
+                "id": actor_id,
+                "class": class_name,
+                "box3d": {
+                    "center": [round(float(c), 3) for c in center],
+                    "size": [round(float(s), 3) for s in size],
+                    "yaw": round(float(yaw), 5),
+                },
+                "box2d": [int(x0), int(y0), int(x1), int(y1)],
+                "pixels": pixels,
+            }
+        )
+    return out
+
+
+def record_episode(
+    town_dir: str | Path,
+    out_dir: str | Path,
+    config: RecordConfig,
+    *,
+    split: str = "unassigned",
+    on_frame: Callable[[int], None] | None = None,
+    world: tuple | None = None,
+) -> Path:
+    """Run a town's traffic with an ego and write one episode folder in format v1."""
+    from simdata.render import Renderer  # noqa: PLC0415 - keeps OpenGL out of everything else
+
+    town_dir, out_dir = Path(town_dir), Path(out_dir)
+    static, atlas, info = world if world is not None else load_world(town_dir)
+    camera = config.camera()
+    weather_at = config.weather_at()
+    dt = 1.0 / config.fps
+    with (
+        Simulation(town_dir, seed=config.seed, step_length_s=dt, warmup_s=config.warmup_s) as sim,
+        Renderer(static, atlas, camera, antialias=config.antialias) as renderer,
+        EpisodeWriter(out_dir) as writer,
+    ):
+        ego = sim.add_ego()
+        t0 = sim.time_s
+        for index in range(config.frames):
+            snap = sim.step()
+            if snap.ego is None:
+                raise RuntimeError(f"the ego left the simulation at t={snap.time_s:.1f} s")
+            t = snap.time_s - t0
+            params = weather_at(t)
+            light = lighting(params)
+            e = snap.ego
+            pose = camera.pose(e.center[0], e.center[1], e.yaw_rad)
+            frame = renderer.render(snap, pose, light, seed=config.seed * 100003 + index)
+            meta = {
+                "sim_time_s": round(snap.time_s, 4),
+                "ego": {
+                    "id": e.id,
+                    "center": [round(c, 4) for c in e.center],
+                    "yaw": round(e.yaw_rad, 6),
+                    "speed_mps": round(e.speed_mps, 4),
+                },
+                "camera_pose": [[round(float(v), 6) for v in row] for row in pose],
+                "weather": params.to_dict(),
+                "actors": visible_actors(snap, camera, pose, frame.labels, frame.depth),
+            }
+            writer.add_frame(frame.rgb, frame.labels, frame.depth, meta)
+            if on_frame is not None:
+                on_frame(index)
+        weather = (
+            DynamicWeather(seed=config.seed).schedule()
+            if config.weather == "dynamic"
+            else {"kind": "preset", "preset": config.weather}
+        )
+        return writer.finish(
+            {
+                "town": info["id"],
+                "split": split,
+                "seed": config.seed,
+                "fps": config.fps,
+                "weather": weather,
+                "ego": ego,
+                "generator_version": __version__,
+                "camera": camera.to_dict(),
+                "config": asdict(config),
+                "town_seed": info["seed"],
+                "style": info["style"],
+            }
+        )

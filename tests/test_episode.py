@@ -1,0 +1,141 @@
+"""Recording episodes: the on-disk format, determinism, class coverage and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from simdata import classes
+from simdata.cli import main
+from simdata.dataset import EPISODE_JSON, FRAMES_JSONL, EpisodeWriter, depth_from_png, read_png
+from simdata.episode import RecordConfig, load_world, record_episode
+
+
+@pytest.fixture(scope="module")
+def world05(towns_dir):
+    return load_world(towns_dir / "town05")
+
+
+def _files(folder):
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()
+    }
+
+
+def test_an_episode_has_the_format_and_same_seed_same_bytes(towns_dir, world05, tmp_path):
+    config = RecordConfig(frames=3, width=64, height=32, weather="dynamic", seed=4, warmup_s=20.0)
+    a = record_episode(towns_dir / "town05", tmp_path / "a", config, world=world05)
+    b = record_episode(towns_dir / "town05", tmp_path / "b", config, world=world05)
+    assert _files(a) == _files(b)
+    info = json.loads((a / EPISODE_JSON).read_text())
+    assert info["n_frames"] == 3 and info["town"] == "town05" and info["fps"] == 10.0
+    assert info["weather"]["kind"] == "dynamic" and info["camera"]["width"] == 64
+    lines = [json.loads(line) for line in (a / FRAMES_JSONL).read_text().splitlines()]
+    assert [line["index"] for line in lines] == [0, 1, 2]
+    assert lines[1]["sim_time_s"] == pytest.approx(lines[0]["sim_time_s"] + 0.1)
+    assert set(lines[0]) >= {"ego", "camera_pose", "weather", "actors", "sim_time_s"}
+    rgb = read_png(a / "rgb" / "000002.png")
+    labels = read_png(a / "labels" / "000002.png")
+    depth = depth_from_png(read_png(a / "depth" / "000002.png"))
+    assert rgb.shape == (32, 64, 3) and labels.shape == (32, 64) and labels.dtype == np.uint8
+    assert np.array_equal(labels == classes.ID["Sky"], depth == 0)
+    other = record_episode(
+        towns_dir / "town05",
+        tmp_path / "c",
+        RecordConfig(frames=3, width=64, height=32, seed=5, warmup_s=20.0),
+        world=world05,
+    )
+    assert _files(other) != _files(a)
+
+
+def test_visible_actors_get_boxes_and_hidden_ones_do_not(towns_dir, world05):
+    import math
+
+    from test_render import _car, _lane_view, _snap
+
+    from simdata.camera import Camera
+    from simdata.episode import visible_actors
+    from simdata.render import Renderer
+    from simdata.weather import lighting, preset
+
+    world, atlas, _ = world05
+    camera = Camera(128, 64)
+    x, y, yaw = _lane_view(towns_dir)
+    f = (math.cos(yaw), math.sin(yaw))
+    seen = _car(x + 15 * f[0], y + 15 * f[1], yaw, vid="seen")
+    hidden = _car(x + 30 * f[0], y + 30 * f[1], yaw, vid="hidden")  # right behind `seen`
+    behind = _car(x - 15 * f[0], y - 15 * f[1], yaw, vid="behind")
+    pose = camera.pose(x, y, yaw)
+    snap = _snap([seen, hidden, behind])
+    with Renderer(world, atlas, camera) as renderer:
+        frame = renderer.render(snap, pose, lighting(preset("ClearNoon")))
+    actors = {a["id"]: a for a in visible_actors(snap, camera, pose, frame.labels, frame.depth)}
+    assert "seen" in actors and "behind" not in actors
+    x0, y0, x1, y1 = actors["seen"]["box2d"]
+    (u, v), _ = camera.project(pose, [seen.center])[0][0], None
+    assert x0 <= u <= x1 and y0 <= v <= y1 and 0 <= x0 < x1 <= 128 and 0 <= y0 < y1 <= 64
+    assert actors["seen"]["box3d"]["size"] == [4.6, 1.8, 1.5]
+    assert "hidden" not in actors or actors["hidden"]["pixels"] < actors["seen"]["pixels"]
+
+
+def test_an_interrupted_episode_leaves_nothing(tmp_path):
+    with pytest.raises(RuntimeError, match="boom"), EpisodeWriter(tmp_path / "ep") as writer:
+        writer.add_frame(np.zeros((4, 8, 3), np.uint8), np.zeros((4, 8), np.uint8), np.zeros((4, 8)), {})
+        raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_rerun_keeps_the_complete_episode(tmp_path):
+    frame = (np.zeros((4, 8, 3), np.uint8), np.zeros((4, 8), np.uint8), np.ones((4, 8)))
+    with EpisodeWriter(tmp_path / "ep") as writer:
+        writer.add_frame(*frame, {})
+        writer.finish({"town": "town01"})
+    before = _files(tmp_path / "ep")
+    with pytest.raises(ValueError, match="rgb must be"), EpisodeWriter(tmp_path / "ep") as writer:
+        writer.add_frame(np.zeros((4, 8), np.uint8), *frame[1:], {})
+    assert _files(tmp_path / "ep") == before
+    assert [p.name for p in tmp_path.iterdir()] == ["ep"]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--weather", "Sunny"], "unknown weather 'Sunny'"),
+        (["--size", "512"], "size must be WxH"),
+        (["--size", "16x8"], "too small"),
+        (["--fps", "0"], "--fps: must be > 0"),
+        (["--fps", "-5"], "--fps: must be > 0"),
+    ],
+)
+def test_bad_record_arguments_are_named(towns_dir, tmp_path, capsys, args, message):
+    argv = [
+        "record",
+        "--town",
+        str(towns_dir / "town05"),
+        "--out",
+        str(tmp_path / "ep"),
+        "--frames",
+        "2",
+        *args,
+    ]
+    try:
+        code = main(argv)
+    except SystemExit as exit_info:
+        code = exit_info.code
+    assert code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "ep").exists()
+
+
+def test_a_town_folder_missing_files_is_named(towns_dir, tmp_path, capsys):
+    import shutil
+
+    broken = tmp_path / "town05"
+    shutil.copytree(towns_dir / "town05", broken)
+    (broken / "net.net.xml").unlink()
+    assert main(["record", "--town", str(broken), "--out", str(tmp_path / "ep"), "-q"]) == 2
+    assert "lacks net.net.xml" in capsys.readouterr().err
+    assert main(["record", "--town", str(tmp_path / "nowhere"), "--out", str(tmp_path / "ep"), "-q"]) == 2
+    assert "does not exist" in capsys.readouterr().err
