@@ -15,7 +15,16 @@ import numpy as np
 
 from simdata.geometry import MeshData, add_box, add_cylinder, add_sphere, transform
 
-VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "headlight_lit", "taillight_lit")
+VEHICLE_PARTS = (
+    "body",
+    "glass",
+    "tyre",
+    "headlight",
+    "taillight",
+    "headlight_lit",
+    "taillight_lit",
+    "shadow",
+)
 # drawn only while lit; slightly larger than the unlit lights so they cover them
 LIT_PARTS = ("headlight_lit", "taillight_lit")
 PERSON_PARTS = ("shirt", "trousers", "skin")
@@ -105,6 +114,8 @@ def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -
     for x in (axle, -axle):
         for side in (-1, 1):
             _wheel(parts["tyre"], x, side * (W / 2.0 - 0.12), bottom + wheel_r, wheel_r, 0.24)
+    # a dark contact shadow under the body, inside the vehicle's own box (so its label is right)
+    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
     if kind in ("bus", "truck"):
         body_top = bottom + H
         if kind == "bus":

@@ -35,6 +35,9 @@ from simdata.world import MATERIAL_CLASS, TILE_M, World
 PLATFORMS = ("egl", "osmesa")
 SHADOW_HALF_M = 80.0  # the sun's shadow map covers this far around the view
 SHADOW_TEX_PX = 1024
+SHADOW_SNAP_M = 8.0  # the shadow map's focus moves in steps of this
+LOD_M = 90.0  # beyond this, tiles are drawn without THIN_MATERIALS
+THIN_MATERIALS = frozenset({"pole", "lamp", "sign", "signal", "marking", "fence"})
 POINT_LIGHTS = 6  # street lamps lit near the camera at night
 # our shader divides a light's intensity by 1 + distance^2 [m]
 LAMP_INTENSITY = 18.0
@@ -127,8 +130,44 @@ def _patch_gl(prenderer) -> None:
         return _ACTIVE[0] is not None and _ACTIVE[0]._reuse_depth
 
     prenderer.glRenderbufferStorageMultisample = multisample
+    _fast_uniforms()
     prenderer.glClear = lambda mask: clear(mask & ~prenderer.GL_DEPTH_BUFFER_BIT if reusing_depth() else mask)
     prenderer.glDepthFunc = lambda func: depth_func(prenderer.GL_LEQUAL if reusing_depth() else func)
+
+
+def _fast_uniforms() -> None:
+    """pyrender sets ~20 uniforms per draw, each a glGetUniformLocation plus a checked
+    PyOpenGL call; that Python overhead cost more than drawing. Cache each program's
+    locations and call the raw GL entry points."""
+    from OpenGL.raw.GL.VERSION import GL_2_0 as gl  # noqa: PLC0415
+    from pyrender.shader_program import ShaderProgram  # noqa: PLC0415
+
+    c_float_p = ctypes.POINTER(ctypes.c_float)
+    vec_f = {1: gl.glUniform1f, 2: gl.glUniform2f, 3: gl.glUniform3f, 4: gl.glUniform4f}
+    vec_i = {1: gl.glUniform1i, 2: gl.glUniform2i, 3: gl.glUniform3i, 4: gl.glUniform4i}
+    matrices = {3: gl.glUniformMatrix3fv, 4: gl.glUniformMatrix4fv}
+
+    def set_uniform(self, name, value, unsigned=False):
+        cache = self.__dict__.setdefault("_locations", {})
+        loc = cache.get(name)
+        if loc is None:
+            loc = cache[name] = gl.glGetUniformLocation(self._program_id, name.encode())
+        if loc == -1:
+            return  # not used by this shader (pyrender sets every uniform it knows)
+        if isinstance(value, np.ndarray):
+            if value.ndim == 2:
+                m = np.ascontiguousarray(value, dtype=np.float32)
+                matrices[m.shape[0]](loc, 1, True, m.ctypes.data_as(c_float_p))
+            elif np.issubdtype(value.dtype, np.integer):
+                vec_i[value.shape[0]](loc, *(int(v) for v in value))
+            else:
+                vec_f[value.shape[0]](loc, *(float(v) for v in value))
+        elif isinstance(value, bool | int):
+            gl.glUniform1i(loc, int(value))
+        else:
+            gl.glUniform1f(loc, float(value))
+
+    ShaderProgram.set_uniform = set_uniform
 
 
 def _stabilise_osmesa_context_key() -> None:
@@ -239,6 +278,7 @@ class Renderer:
         camera: Camera,
         *,
         antialias: bool = False,
+        shadows: bool = True,
         view_distance_m: float = 300.0,
     ) -> None:
         pr = _pyrender()
@@ -246,6 +286,7 @@ class Renderer:
         self.world, self.atlas, self.camera = world, atlas, camera
         self.view_distance_m = view_distance_m
         self._samples = 4 if antialias else 0
+        self.shadows = shadows
         self.scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 1.0], ambient_light=[0.3, 0.3, 0.3])
         texture = pr.Texture(source=atlas.image, source_channels="RGB")
         glow = pr.Texture(source=atlas.glow, source_channels="RGB")
@@ -271,6 +312,8 @@ class Renderer:
         self._shadow_draw: list = []
         self._focus = np.zeros(3)
         self._light_mats: tuple[np.ndarray, np.ndarray] | None = None
+        self._shadow_key: tuple | None = None
+        self._shadow_stale = True
         try:
             self._gl = pr.OffscreenRenderer(camera.width, camera.height)
         except Exception as err:  # pyrender raises assorted platform-specific errors here
@@ -297,41 +340,48 @@ class Renderer:
         cid = classes.ID[class_name]
         self._seg[node] = np.array([cid, cid, cid], dtype=np.uint8)
 
-    def _build_tiles(self, world: World) -> list[tuple[object, np.ndarray]]:
-        """One node per tile holding every material of the tile."""
+    def _build_tiles(self, world: World) -> list[tuple[object, object, np.ndarray]]:
+        """Per tile, a node with every material and a far node without what is too thin to see."""
         by_tile: dict[tuple[int, int], list[tuple[str, MeshData]]] = {}
         for (name, tile), mesh in sorted(world.parts.items()):
             by_tile.setdefault(tile, []).append((name, mesh))
         out = []
         for tile, meshes in sorted(by_tile.items()):
-            arrays = {k: [] for k in ("positions", "normals", "uv0", "cells", "faces", "surface")}
-            count = 0
-            for name, mesh in meshes:
-                a = mesh.arrays()
-                spec = self.atlas.specs[name]
-                cells = a["cells"] + self.atlas.offsets[name]
-                for key in ("positions", "normals", "uv0"):
-                    arrays[key].append(a[key])
-                arrays["cells"].append(cells)
-                arrays["faces"].append(a["faces"] + count)
-                arrays["surface"].append(
-                    _surface(cells, classes.ID[MATERIAL_CLASS[name]], spec.roughness, spec.wet_darkening, 0.0)
-                )
-                count += len(a["positions"])
-            merged = {k: np.concatenate(v) for k, v in arrays.items()}
-            prim = self._pr.Primitive(
-                positions=merged["positions"],
-                normals=merged["normals"],
-                texcoord_0=merged["uv0"],
-                texcoord_1=cell_origins(merged["cells"]),
-                color_0=merged["surface"],
-                indices=merged["faces"],
-                material=self._world_mat,
-            )
-            node = self.scene.add(self._pr.Mesh([prim]))
-            self._label(node, "Building")  # unused: the label pass reads ids per vertex
-            out.append((node, np.array([(tile[0] + 0.5) * TILE_M, (tile[1] + 0.5) * TILE_M])))
+            near = self._tile_node(meshes)
+            far_meshes = [(name, mesh) for name, mesh in meshes if name not in THIN_MATERIALS]
+            far = self._tile_node(far_meshes) if far_meshes else None
+            out.append((near, far, np.array([(tile[0] + 0.5) * TILE_M, (tile[1] + 0.5) * TILE_M])))
         return out
+
+    def _tile_node(self, meshes: list[tuple[str, MeshData]]):
+        """One node drawing all `meshes` (of one tile) in one call."""
+        arrays = {k: [] for k in ("positions", "normals", "uv0", "cells", "faces", "surface")}
+        count = 0
+        for name, mesh in meshes:
+            a = mesh.arrays()
+            spec = self.atlas.specs[name]
+            cells = a["cells"] + self.atlas.offsets[name]
+            for key in ("positions", "normals", "uv0"):
+                arrays[key].append(a[key])
+            arrays["cells"].append(cells)
+            arrays["faces"].append(a["faces"] + count)
+            arrays["surface"].append(
+                _surface(cells, classes.ID[MATERIAL_CLASS[name]], spec.roughness, spec.wet_darkening, 0.0)
+            )
+            count += len(a["positions"])
+        merged = {k: np.concatenate(v) for k, v in arrays.items()}
+        prim = self._pr.Primitive(
+            positions=merged["positions"],
+            normals=merged["normals"],
+            texcoord_0=merged["uv0"],
+            texcoord_1=cell_origins(merged["cells"]),
+            color_0=merged["surface"],
+            indices=merged["faces"],
+            material=self._world_mat,
+        )
+        node = self.scene.add(self._pr.Mesh([prim]))
+        self._label(node, "Building")  # unused: the label pass reads ids per vertex
+        return node
 
     def _actor_mesh(
         self, parts: dict[str, MeshData], names: dict[str, str]
@@ -361,6 +411,7 @@ class Renderer:
                     "tyre": "tyre",
                     "headlight": "headlight",
                     "taillight": "taillight",
+                    "shadow": "tyre",
                 },
             )
             rgb = tuple(c**2.2 for c in actors.PAINTS[paint_index])
@@ -437,6 +488,9 @@ class Renderer:
         shadow_pass = inner._shadow_mapping_pass
 
         def shadow_mapping_pass(scene, light_node, flags):
+            if not renderer._shadow_stale:
+                return  # the map from an earlier frame still holds: same focus, same sun
+            renderer._shadow_stale = False
             renderer._in_shadow_pass = True
             try:
                 shadow_pass(scene, light_node, flags)
@@ -456,12 +510,44 @@ class Renderer:
                 renderer._reuse_depth = False
 
         inner._forward_pass = forward_pass
+        inner._read_main_framebuffer = lambda scene, flags: self._read_framebuffer(inner, flags)
         self._reuse_depth = False
         self._labels_drawn = False
         inner._sorted_mesh_nodes = lambda scene: (
             renderer._shadow_draw if renderer._in_shadow_pass else renderer._draw
         )
         self._in_shadow_pass = False
+
+    def _read_framebuffer(self, inner, flags) -> tuple[np.ndarray, np.ndarray | None]:
+        """Read back what a pass drew: the label pass needs one channel and depth, the colour
+        pass (which reuses that depth) needs only RGB."""
+        from OpenGL import GL  # noqa: PLC0415
+
+        width, height = inner._main_fb_dims
+        colour_only = self._reuse_depth
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, inner._main_fb_ms)
+        GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, inner._main_fb)
+        GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
+        if not colour_only:
+            GL.glBlitFramebuffer(
+                0, 0, width, height, 0, 0, width, height, GL.GL_DEPTH_BUFFER_BIT, GL.GL_NEAREST
+            )
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, inner._main_fb)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        depth = None
+        if not colour_only:
+            raw = GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT)
+            window = np.frombuffer(raw, dtype=np.float32).reshape(height, width)[::-1]
+            # window depth in [0, 1] -> distance along the view axis [m]; 1 means nothing drawn
+            near, far = self.camera.near_m, self.camera.far_m
+            ndc = 2.0 * window - 1.0
+            depth = (2.0 * near * far / (far + near - ndc * (far - near))).astype(np.float32)
+            depth[window >= 1.0] = 0.0
+        seg = bool(flags & self._pr.RenderFlags.SEG)
+        fmt, channels = (GL.GL_RED, 1) if seg else (GL.GL_RGB, 3)
+        raw = GL.glReadPixels(0, 0, width, height, fmt, GL.GL_UNSIGNED_BYTE)
+        colour = np.frombuffer(raw, dtype=np.uint8).reshape(height, width, channels)[::-1]
+        return colour, depth
 
     # -- per frame -------------------------------------------------------------------------
     @staticmethod
@@ -476,13 +562,18 @@ class Renderer:
         """Tiles to draw (near first, so the depth test rejects more), and those casting shadows into view."""
         reach = self.view_distance_m + TILE_M * 0.75
         visible, shadow = [], []
-        for node, centre in self._tiles:
+        for near, far, centre in self._tiles:
             d = centre - eye
             dist = float(np.hypot(*d))
             if dist < reach and (dist < TILE_M or float(d @ fwd) > -TILE_M * 0.75):
-                visible.append((dist, node))
+                # tiles wholly beyond LOD_M drop poles, signs and paint: under a pixel there
+                node = far if dist - TILE_M * 0.71 > LOD_M else near
+                if node is not None:
+                    visible.append((dist, node))
             if max(abs(centre[0] - focus[0]), abs(centre[1] - focus[1])) < SHADOW_HALF_M + TILE_M * 0.6:
-                shadow.append(node)
+                # thin things cast thin shadows; paint casts none. Buildings, walls and trees do.
+                if far is not None:
+                    shadow.append(far)
         visible.sort(key=lambda item: item[0])
         return [node for _, node in visible], shadow
 
@@ -612,27 +703,29 @@ class Renderer:
         self.scene.set_pose(self._camera_node, pose)
         eye = pose[:2, 3]
         fwd = -pose[:2, 2] / max(float(np.linalg.norm(pose[:2, 2])), 1e-9)
-        self._focus = np.array(
-            [eye[0] + fwd[0] * 0.6 * SHADOW_HALF_M, eye[1] + fwd[1] * 0.6 * SHADOW_HALF_M, 0.0]
-        )
+        # The shadow map holds the static world only, around a focus snapped to a grid, so it
+        # is redrawn only when the view moves on or the sun turns; vehicles get contact shadows.
+        ahead = eye + fwd * 0.6 * SHADOW_HALF_M
+        focus = np.round(ahead / SHADOW_SNAP_M) * SHADOW_SNAP_M
+        key = (float(focus[0]), float(focus[1]), *np.round(np.asarray(light.sun_direction), 2).tolist())
+        if key != self._shadow_key:
+            self._shadow_key, self._shadow_stale, self._light_mats = key, True, None
+            self._focus = np.array([focus[0], focus[1], 0.0])
         self._draw, self._shadow_draw = self._cull(eye, fwd, self._focus[:2])
-        n_static = len(self._draw)
         near = self._place_actors(snapshot, eye, fwd, light)
-        self._shadow_draw = self._shadow_draw + self._draw[n_static:]  # actors cast shadows too
         self._set_lighting(light, pose, near)
-        self._light_mats = None
         flags = pr.RenderFlags.NONE
-        if light.sun_intensity > 0.05 and light.night < 0.5:
+        if self.shadows and light.sun_intensity > 0.05 and light.night < 0.5:
             flags |= pr.RenderFlags.SHADOWS_DIRECTIONAL
         t1 = time.perf_counter()
         seg, depth = self._gl.render(self.scene, flags=pr.RenderFlags.SEG, seg_node_map=self._seg)
-        depth = np.asarray(depth, dtype=np.float32)
         labels = seg[:, :, 0].copy()
         labels[depth == 0] = classes.ID["Sky"]
         t2 = time.perf_counter()
         self._labels_drawn = self._samples == 0  # multisampled depth cannot be reused
         try:
             color, _ = self._gl.render(self.scene, flags=flags)
+            color = np.ascontiguousarray(color)
         finally:
             self._labels_drawn = False
         t3 = time.perf_counter()

@@ -60,6 +60,7 @@ flat in vec4 surface;
 out vec4 frag_color;
 
 const float ATLAS_CELL = 0.125;
+const float CELL_TEXELS = 128.0;  // texels across one atlas cell (simdata.materials.CELL_PX)
 
 // gamma 2 instead of 2.2: pow() is costly on a software rasteriser, squaring is not
 vec3 to_linear(vec3 c) { return c * c; }
@@ -83,18 +84,18 @@ float shadowed(mat4 light_matrix, sampler2D shadow_map, float ndl)
 
 void main()
 {
+    // One mip level from the derivatives of the unwrapped uv, so the wrap inside an atlas
+    // cell leaves no seam (and textureLod is cheaper than textureGrad on llvmpipe).
+    vec2 du = dFdx(uv_0), dv = dFdy(uv_0);
+    float lod = 0.5 * log2(max(max(dot(du, du), dot(dv, dv)), 1e-12)) + log2(CELL_TEXELS);
 #ifdef TEXCOORD_1_LOC
     vec2 uv = uv_1 + fract(uv_0) * ATLAS_CELL;
-    vec2 du = dFdx(uv_0) * ATLAS_CELL;
-    vec2 dv = dFdy(uv_0) * ATLAS_CELL;
 #else
     vec2 uv = uv_0;
-    vec2 du = dFdx(uv_0);
-    vec2 dv = dFdy(uv_0);
 #endif
     vec4 base = vec4(1.0);
 #ifdef HAS_BASE_COLOR_TEX
-    base.rgb = to_linear(textureGrad(material.base_color_texture, uv, du, dv).rgb);
+    base.rgb = to_linear(textureLod(material.base_color_texture, uv, lod).rgb);
 #endif
     if (surface.a > 0.5) base.rgb *= material.base_color_factor.rgb;
     float wet = clamp(material.metallic_factor, 0.0, 1.0) * step(0.001, surface.b);
@@ -153,7 +154,7 @@ void main()
 #ifdef HAS_EMISSIVE_TEX
     // by day nothing glows: skip the texture fetch (a uniform branch, so it is free)
     if (dot(emissive, emissive) > 0.0) {
-        emissive *= to_linear(textureGrad(material.emissive_texture, uv, du, dv).rgb);
+        emissive *= to_linear(textureLod(material.emissive_texture, uv, lod).rgb);
     }
 #endif
     color += emissive;
