@@ -141,6 +141,17 @@ def _cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_gallery(args: argparse.Namespace) -> int:
+    from simdata.gallery import render_gallery  # noqa: PLC0415
+
+    paths = render_gallery(
+        Path(args.town), Path(args.out), size=args.size, seed=args.seed, presets=args.preset or None
+    )
+    if not args.quiet:
+        print(f"wrote {len(paths)} pictures to {args.out}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from simdata.bench import format_report, run_bench  # noqa: PLC0415
 
@@ -238,6 +249,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing episode folder")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_record)
+
+    p = sub.add_parser(
+        "gallery",
+        help="one view under every weather preset: RGB | labels | depth",
+        description="Render the same traffic and ego pose under each weather preset, "
+        "one PNG per preset (labels and depth are identical across them).",
+    )
+    p.add_argument("--town", required=True, metavar="TOWN_DIR")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S")
+    p.add_argument("--preset", action="append", metavar="NAME", help="only these presets (repeatable)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_gallery)
 
     p = sub.add_parser("bench", help="frames per second of sim + render, per stage")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")

@@ -288,8 +288,10 @@ class Renderer:
         self._samples = 4 if antialias else 0
         self.shadows = shadows
         self.scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 1.0], ambient_light=[0.3, 0.3, 0.3])
-        texture = pr.Texture(source=atlas.image, source_channels="RGB")
-        glow = pr.Texture(source=atlas.glow, source_channels="RGB")
+        # clamp at the atlas border: wrapping would bleed the top row of cells into the bottom
+        sampler = pr.Sampler(wrapS=pr.constants.GLTF.CLAMP_TO_EDGE, wrapT=pr.constants.GLTF.CLAMP_TO_EDGE)
+        texture = pr.Texture(source=atlas.image, source_channels="RGB", sampler=sampler)
+        glow = pr.Texture(source=atlas.glow, source_channels="RGB", sampler=sampler)
         self._world_mat = self._material(texture, glow)
         self._seg: dict = {}
         self._tiles = self._build_tiles(world)

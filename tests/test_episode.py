@@ -139,3 +139,30 @@ def test_a_town_folder_missing_files_is_named(towns_dir, tmp_path, capsys):
     assert "lacks net.net.xml" in capsys.readouterr().err
     assert main(["record", "--town", str(tmp_path / "nowhere"), "--out", str(tmp_path / "ep"), "-q"]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_200_frame_episode_shows_at_least_12_of_the_required_classes(towns_dir, tmp_path):
+    config = RecordConfig(frames=200, width=256, height=128, seed=1)
+    ep = record_episode(towns_dir / "town01", tmp_path / "ep", config)
+    counts = np.zeros(256, np.int64)
+    for i in range(200):
+        counts += np.bincount(read_png(ep / "labels" / f"{i:06d}.png").ravel(), minlength=256)
+    present = [name for name in classes.REQUIRED if counts[classes.ID[name]] > 0]
+    assert len(present) >= 12, f"missing {set(classes.REQUIRED) - set(present)}"
+
+
+@pytest.mark.slow
+def test_each_style_shows_its_character(towns_dir, tmp_path):
+    share = {}
+    for number, style in enumerate(("downtown", "radial", "suburb", "boulevard", "oldtown"), start=1):
+        config = RecordConfig(frames=40, width=128, height=64, weather="ClearNoon", seed=3)
+        ep = record_episode(towns_dir / f"town{number:02d}", tmp_path / style, config)
+        counts = np.zeros(256, np.int64)
+        for i in range(40):
+            counts += np.bincount(read_png(ep / "labels" / f"{i:06d}.png").ravel(), minlength=256)
+        share[style] = {c.name: counts[c.id] / counts.sum() for c in classes.CLASSES}
+    green = {s: v["Vegetation"] + v["Terrain"] for s, v in share.items()}
+    assert share["downtown"]["Building"] > 2 * share["suburb"]["Building"]
+    assert green["suburb"] == max(green.values())
+    assert share["boulevard"]["Road"] > share["oldtown"]["Road"]

@@ -61,6 +61,8 @@ out vec4 frag_color;
 
 const float ATLAS_CELL = 0.125;
 const float CELL_TEXELS = 128.0;  // texels across one atlas cell (simdata.materials.CELL_PX)
+const float MAX_LOD = 3.0;        // mip 3: a cell is 16 texels across
+const float CELL_MARGIN = 1.0 / 16.0;  // one mip-3 texel
 
 // gamma 2 instead of 2.2: pow() is costly on a software rasteriser, squaring is not
 vec3 to_linear(vec3 c) { return c * c; }
@@ -87,9 +89,10 @@ void main()
     // One mip level from the derivatives of the unwrapped uv, so the wrap inside an atlas
     // cell leaves no seam (and textureLod is cheaper than textureGrad on llvmpipe).
     vec2 du = dFdx(uv_0), dv = dFdy(uv_0);
-    float lod = 0.5 * log2(max(max(dot(du, du), dot(dv, dv)), 1e-12)) + log2(CELL_TEXELS);
+    // Capped, with a margin inside each cell, so filtering never reaches a neighbouring cell.
+    float lod = min(0.5 * log2(max(max(dot(du, du), dot(dv, dv)), 1e-12)) + log2(CELL_TEXELS), MAX_LOD);
 #ifdef TEXCOORD_1_LOC
-    vec2 uv = uv_1 + fract(uv_0) * ATLAS_CELL;
+    vec2 uv = uv_1 + (CELL_MARGIN + fract(uv_0) * (1.0 - 2.0 * CELL_MARGIN)) * ATLAS_CELL;
 #else
     vec2 uv = uv_0;
 #endif
