@@ -21,7 +21,8 @@ help:
 	@echo "make test              run the test suite (sets itself up)"
 	@echo "make test-all          the test suite including slow tests"
 	@echo "make lint              ruff"
-	@echo "make train|eval|view|bench   not built yet (see README, Status)"
+	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
+	@echo "make train|eval|view   not built yet (see README, Status)"
 	@echo "make setup             build the environment only"
 
 setup: $(STAMP) system-deps
@@ -46,7 +47,11 @@ towns: setup
 dataset: towns
 	@echo "dataset: towns are built in $(DATA)/towns; rendering episodes is not built yet."
 
-train eval view bench: setup
+bench: setup
+	$(BIN)/simdata bench --size 512x256 --frames 100
+	$(BIN)/simdata bench --size 1024x512 --frames 100
+
+train eval view: setup
 	@echo "make $@: not built yet; see README.md, Status." >&2; exit 1
 
 test: setup
