@@ -16,13 +16,14 @@ DATA  ?= data/cl
 .PHONY: help setup system-deps towns dataset train eval view bench test test-all lint clean distclean
 
 help:
-	@echo "make dataset TOWNS=5   build the CL dataset into $(DATA) (towns now; episodes: not built yet)"
+	@echo "make dataset TOWNS=5   build the CL dataset into $(DATA): towns, episodes, splits; then check it"
+	@echo "make view              an MP4 per town and an HTML page: $(DATA)/view/index.html"
 	@echo "make towns TOWNS=5     build only the SUMO towns into $(DATA)/towns"
 	@echo "make test              run the test suite (sets itself up)"
 	@echo "make test-all          the test suite including slow tests"
 	@echo "make lint              ruff"
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
-	@echo "make train|eval|view   not built yet (see README, Status)"
+	@echo "make train|eval        not built yet (see README, Status)"
 	@echo "make setup             build the environment only"
 
 setup: $(STAMP) system-deps
@@ -44,14 +45,18 @@ system-deps:
 towns: setup
 	$(BIN)/simdata towns --towns $(TOWNS) --seed $(SEED) --out $(DATA)/towns
 
-dataset: towns
-	@echo "dataset: towns are built in $(DATA)/towns; rendering episodes is not built yet."
+dataset: setup
+	$(BIN)/simdata generate --towns $(TOWNS) --seed $(SEED) --out $(DATA)
+	$(BIN)/simdata check $(DATA) -q
+
+view: setup
+	$(BIN)/simdata view $(DATA)
 
 bench: setup
 	$(BIN)/simdata bench --size 512x256 --frames 100
 	$(BIN)/simdata bench --size 1024x512 --frames 100
 
-train eval view: setup
+train eval: setup
 	@echo "make $@: not built yet; see README.md, Status." >&2; exit 1
 
 test: setup

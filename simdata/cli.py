@@ -141,6 +141,74 @@ def _cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from simdata.generate import GenerateConfig, generate  # noqa: PLC0415
+
+    config = GenerateConfig(
+        towns=args.towns,
+        episodes_per_town=args.episodes_per_town,
+        frames_per_episode=args.frames_per_episode,
+        fps=args.fps,
+        width=args.size[0],
+        height=args.size[1],
+        seed=args.seed,
+        dynamic_fraction=args.dynamic_fraction,
+        warmup_s=args.warmup_s,
+    )
+    start = time.perf_counter()
+    bar = tqdm(desc="frames", unit="frame", disable=args.quiet, smoothing=0.05)
+
+    def plan(total: int, todo: int) -> None:
+        bar.reset(total=todo)
+        if not args.quiet and todo < total:
+            tqdm.write(
+                f"{(total - todo) // config.frames_per_episode} complete episode(s) kept; "
+                f"{todo // config.frames_per_episode} to record"
+            )
+
+    try:
+        info = generate(
+            config,
+            args.out,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            overwrite=args.overwrite,
+            on_frames=bar.update,
+            on_plan=plan,
+        )
+    finally:
+        bar.close()
+    elapsed = time.perf_counter() - start
+    if not args.quiet:
+        frames = info.totals["frames"]
+        print("splits: " + ", ".join(f"{s} {', '.join(t) or '-'}" for s, t in info.splits.items()))
+        print(
+            "frames: "
+            + ", ".join(f"{s} {n}" for s, n in frames.items())
+            + f"; {sum(frames.values())} in {elapsed:.0f} s -> {args.out}"
+        )
+    return 0
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from simdata.check import check_dataset, format_report  # noqa: PLC0415
+
+    with tqdm(desc="episodes", unit="episode", disable=args.quiet) as bar:
+        report = check_dataset(args.dir, on_episode=lambda: bar.update(1))
+    print(format_report(report))
+    return 0 if report.ok else 1
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from simdata.view import view  # noqa: PLC0415
+
+    written = view(args.dir, episode=args.episode, out=args.out)
+    for key, path in written.items():
+        print(f"{key}: {path}")
+    return 0
+
+
 def _cmd_gallery(args: argparse.Namespace) -> int:
     from simdata.gallery import render_gallery  # noqa: PLC0415
 
@@ -263,6 +331,52 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", action="append", metavar="NAME", help="only these presets (repeatable)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_gallery)
+
+    p = sub.add_parser(
+        "generate",
+        help="a whole dataset: towns, episodes, town-wise splits",
+        description="Build towns and record episodes into DIR (dataset format v1). "
+        "Reruns skip complete episodes; the last town is test, the one "
+        "before it val, the rest train.",
+    )
+    p.add_argument("--towns", type=positive_int, required=True, metavar="N")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--episodes-per-town", type=positive_int, default=5, metavar="E")
+    p.add_argument("--frames-per-episode", type=positive_int, default=96, metavar="F")
+    p.add_argument("--fps", type=positive_float, default=10.0)
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S")
+    p.add_argument(
+        "--dynamic-fraction",
+        type=float,
+        default=0.8,
+        metavar="P",
+        help="share of episodes with dynamic weather (default 0.8); the rest use presets",
+    )
+    p.add_argument("--warmup-s", type=float, default=120.0)
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=os.cpu_count() or 1,
+        metavar="W",
+        help="episodes recorded at once (default: the number of cores)",
+    )
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--address", metavar="ADDR", help="Ray cluster address (default: a local Ray instance)")
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset made with other settings")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_generate)
+
+    p = sub.add_parser("check", help="validate a dataset and print its statistics")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_check)
+
+    p = sub.add_parser("view", help="an MP4 per town and an HTML page for the dataset")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--episode", metavar="TOWN/EPISODE", help="only this episode's MP4")
+    p.add_argument("--out", metavar="PATH", help="folder (or .mp4 file with --episode); default DIR/view")
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("bench", help="frames per second of sim + render, per stage")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")

@@ -1,4 +1,4 @@
-"""The on-disk dataset format (v1): paths, and an episode writer that never leaves half an episode.
+"""The on-disk dataset format (v1): paths, an episode writer that never leaves half an episode, and the reader.
 
 No SUMO and no OpenGL here: driveguard reads datasets through this module alone.
 
@@ -16,6 +16,7 @@ import json
 import os
 import shutil
 import tempfile
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -142,3 +143,175 @@ class EpisodeWriter:
 def is_complete_episode(folder: str | Path) -> bool:
     """An episode folder is complete when its episode.json exists (it is written last)."""
     return (Path(folder) / EPISODE_JSON).is_file()
+
+
+# -- the whole dataset ---------------------------------------------------------------------
+INFO_JSON = "info.json"
+TOWNS_DIR, EPISODES_DIR = "towns", "episodes"
+SPLITS = ("train", "val", "test")
+
+
+def default_splits(towns: list[str]) -> dict[str, list[str]]:
+    """The last town is test, the one before it val, the rest train (6 towns: the paper's 4/1/1)."""
+    if not towns:
+        raise ValueError("a dataset needs at least one town")
+    if len(towns) == 1:
+        return {"train": list(towns), "val": [], "test": []}
+    if len(towns) == 2:
+        return {"train": towns[:1], "val": [], "test": towns[1:]}
+    return {"train": towns[:-2], "val": [towns[-2]], "test": [towns[-1]]}
+
+
+@dataclass(frozen=True)
+class DatasetInfo:
+    """info.json: what a dataset is and how it was made."""
+
+    format_version: int
+    generator_version: str
+    # the resolved generation config; a rerun must match it
+    config: dict[str, Any]
+    classes: list[dict[str, Any]]
+    camera: dict[str, Any]
+    fps: float
+    splits: dict[str, list[str]]
+    totals: dict[str, Any] = field(default_factory=dict)
+    complete: bool = False
+
+    def __post_init__(self) -> None:
+        if self.format_version != FORMAT_VERSION:
+            raise ValueError(
+                f"dataset format version {self.format_version} is not supported (this is "
+                f"format {FORMAT_VERSION}); regenerate it with this version of simdata"
+            )
+        if not self.fps > 0:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        unknown = sorted(set(self.splits) - set(SPLITS))
+        if unknown:
+            raise ValueError(f"unknown split(s) {unknown}; splits are {SPLITS}")
+        seen: dict[str, str] = {}
+        for split, towns in self.splits.items():
+            for town in towns:
+                if town in seen:
+                    raise ValueError(f"town {town} is in two splits: {seen[town]} and {split}")
+                seen[town] = split
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DatasetInfo:
+        if not isinstance(data, dict) or "format_version" not in data:
+            raise ValueError("not a dataset info.json: it has no format_version")
+        if data["format_version"] != FORMAT_VERSION:
+            raise ValueError(
+                f"dataset format version {data['format_version']!r} is not supported (this is "
+                f"format {FORMAT_VERSION}); regenerate it with this version of simdata"
+            )
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown key(s) {unknown} in info.json")
+        return cls(**data)
+
+    def split_of(self, town: str) -> str:
+        for split, towns in self.splits.items():
+            if town in towns:
+                return split
+        raise KeyError(f"town {town} is in no split")
+
+
+def write_info(root: Path, info: DatasetInfo) -> None:
+    """Write info.json atomically (temp file, then rename)."""
+    tmp = Path(root) / (INFO_JSON + ".tmp")
+    tmp.write_text(json.dumps(info.to_dict(), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, Path(root) / INFO_JSON)
+
+
+@dataclass(frozen=True)
+class EpisodeRef:
+    """One complete episode of a dataset."""
+
+    town: str
+    name: str
+    split: str
+    path: Path
+    n_frames: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.town}/{self.name}"
+
+
+class Dataset:
+    """Reads a dataset in format v1: towns, splits, episodes, frames and consecutive pairs."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        path = self.root / INFO_JSON
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"{self.root} is not a dataset (no {INFO_JSON}); make one with "
+                "`simdata generate` or `make dataset`"
+            )
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path} is not valid JSON: {err}") from err
+        self.info = DatasetInfo.from_dict(data)
+
+    @property
+    def towns(self) -> list[str]:
+        return [t for split in SPLITS for t in self.info.splits.get(split, [])]
+
+    def episodes(self, split: str | None = None, town: str | None = None) -> list[EpisodeRef]:
+        """Complete episodes, sorted by town and name (partial folders are never listed)."""
+        if split is not None and split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}; use one of {SPLITS}")
+        out = []
+        for t in self.towns:
+            if (town is not None and t != town) or (split is not None and self.info.split_of(t) != split):
+                continue
+            folder = self.root / EPISODES_DIR / t
+            if not folder.is_dir():
+                continue
+            for ep in sorted(folder.iterdir()):
+                if ep.name.startswith(".") or not is_complete_episode(ep):
+                    continue
+                meta = json.loads((ep / EPISODE_JSON).read_text(encoding="utf-8"))
+                out.append(
+                    EpisodeRef(
+                        town=t,
+                        name=ep.name,
+                        split=self.info.split_of(t),
+                        path=ep,
+                        n_frames=int(meta["n_frames"]),
+                    )
+                )
+        return out
+
+    @staticmethod
+    def episode_meta(episode: EpisodeRef) -> dict[str, Any]:
+        return json.loads((episode.path / EPISODE_JSON).read_text(encoding="utf-8"))
+
+    @staticmethod
+    def frames_meta(episode: EpisodeRef) -> list[dict[str, Any]]:
+        lines = (episode.path / FRAMES_JSONL).read_text(encoding="utf-8").splitlines()
+        return [json.loads(line) for line in lines if line.strip()]
+
+    @staticmethod
+    def load_frame(episode: EpisodeRef, index: int) -> dict[str, np.ndarray]:
+        """rgb (H, W, 3) uint8, labels (H, W) uint8, depth (H, W) float32 metres."""
+        if not 0 <= index < episode.n_frames:
+            raise IndexError(f"frame {index} is outside {episode.key} (0..{episode.n_frames - 1})")
+        name = FRAME_PNG.format(index=index)
+        return {
+            "rgb": read_png(episode.path / RGB_DIR / name),
+            "labels": read_png(episode.path / LABELS_DIR / name),
+            "depth": depth_from_png(read_png(episode.path / DEPTH_DIR / name)),
+        }
+
+    def pairs(self, split: str | None = None):
+        """(episode, previous index, current index) for every consecutive pair within an episode."""
+        for episode in self.episodes(split):
+            for index in range(1, episode.n_frames):
+                yield episode, index - 1, index

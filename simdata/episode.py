@@ -41,6 +41,8 @@ class RecordConfig:
     mount_height_m: float = 1.5
     # a preset name (ClearNoon, ...) or "dynamic"
     weather: str = "dynamic"
+    # for dynamic weather: the preset it starts from (None: a phase drawn from the seed)
+    weather_start: str | None = None
     seed: int = 0
     # traffic runs this long before the first frame, so the streets are busy
     warmup_s: float = 120.0
@@ -57,6 +59,10 @@ class RecordConfig:
             raise ValueError(
                 f"unknown weather {self.weather!r}; use 'dynamic' or a preset: {', '.join(PRESETS)}"
             )
+        if self.weather_start is not None and self.weather_start not in PRESETS:
+            raise ValueError(
+                f"unknown weather_start {self.weather_start!r}; use a preset: {', '.join(PRESETS)}"
+            )
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.warmup_s < 0:
@@ -65,9 +71,13 @@ class RecordConfig:
     def camera(self) -> Camera:
         return Camera(self.width, self.height, fov_deg=self.fov_deg, mount_height_m=self.mount_height_m)
 
+    def dynamic(self) -> DynamicWeather:
+        start = preset(self.weather_start) if self.weather_start else None
+        return DynamicWeather(seed=self.seed, start=start)
+
     def weather_at(self) -> Callable[[float], WeatherParameters]:
         if self.weather == "dynamic":
-            return DynamicWeather(seed=self.seed).at
+            return self.dynamic().at
         fixed = preset(self.weather)
         return lambda _t: fixed
 
@@ -216,7 +226,7 @@ def record_episode(
             if on_frame is not None:
                 on_frame(index)
         weather = (
-            DynamicWeather(seed=config.seed).schedule()
+            {**config.dynamic().schedule(), "start_preset": config.weather_start}
             if config.weather == "dynamic"
             else {"kind": "preset", "preset": config.weather}
         )

@@ -422,7 +422,8 @@ def _rain_streaks(h: int, w: int, rain: float, rng: np.random.Generator) -> np.n
     idx = np.concatenate([ys * w + xi, ys * w + xi + 1])
     wts = np.concatenate([along * (1.0 - fx), along * fx])
     inside = np.concatenate([xi >= 0, xi + 1 < w])
-    alpha = np.bincount(idx[inside], weights=wts[inside], minlength=h * w)
+    # float even when no streak falls inside (bincount of nothing is integer)
+    alpha = np.bincount(idx[inside], weights=wts[inside], minlength=h * w).astype(np.float64, copy=False)
     np.minimum(alpha, 1.0, out=alpha)
     return alpha.reshape(h, w)
 

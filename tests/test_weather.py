@@ -251,3 +251,11 @@ def test_lighting_is_continuous_through_twilight():
             assert np.abs(vec - prev).max() < 0.02, alt
         prev = vec
     assert isinstance(light, Lighting) and light.sun_direction[2] < 0
+
+
+def test_light_rain_on_a_tiny_image_has_no_streak_and_no_error():
+    light = lighting(preset("SoftRainNoon"))
+    rgb = np.full((8, 16, 3), 128, np.uint8)
+    depth = np.full((8, 16), 10.0, np.float32)
+    out = compose(rgb, depth, light, fy=8.0, cy=4.0, rng=np.random.default_rng(0))
+    assert out.shape == (8, 16, 3) and out.dtype == np.uint8

@@ -1,0 +1,163 @@
+"""`simdata check`: validate a dataset and count what is in it."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from simdata import classes
+from simdata.dataset import (
+    DEPTH_DIR,
+    EPISODE_JSON,
+    EPISODES_DIR,
+    FRAME_PNG,
+    FRAMES_JSONL,
+    LABELS_DIR,
+    RGB_DIR,
+    SPLITS,
+    Dataset,
+)
+
+
+@dataclass
+class Report:
+    problems: list[str] = field(default_factory=list)
+    frames: dict[str, int] = field(default_factory=dict)
+    frames_per_town: dict[str, int] = field(default_factory=dict)
+    weather: dict[str, int] = field(default_factory=dict)
+    # split -> class name -> share of pixels
+    class_share: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def _read(path: Path) -> np.ndarray | None:
+    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
+
+
+def check_dataset(root: str | Path, on_episode: Callable[[], None] | None = None) -> Report:
+    """Every defect found (naming the file) and the dataset's statistics."""
+    root = Path(root)
+    report = Report()
+    try:
+        dataset = Dataset(root)
+    except (FileNotFoundError, ValueError) as err:
+        report.problems.append(str(err))
+        return report
+    info = dataset.info
+    width, height = info.camera["width"], info.camera["height"]
+    pixels = {split: np.zeros(256, np.int64) for split in SPLITS}
+    for town in dataset.towns:
+        folder = root / EPISODES_DIR / town
+        if not folder.is_dir():
+            report.problems.append(f"{folder}: town {town} has no episodes")
+            continue
+        for ep in sorted(p for p in folder.iterdir() if not p.name.startswith(".")):
+            if not (ep / EPISODE_JSON).is_file():
+                report.problems.append(f"{ep}: incomplete episode (no {EPISODE_JSON})")
+                continue
+            _check_episode(ep, town, info.split_of(town), width, height, report, pixels)
+            if on_episode is not None:
+                on_episode()
+    for town in (
+        (p.name for p in (root / EPISODES_DIR).iterdir() if p.is_dir())
+        if (root / EPISODES_DIR).is_dir()
+        else []
+    ):
+        if town not in dataset.towns:
+            report.problems.append(f"{root / EPISODES_DIR / town}: town {town} is in no split")
+    for split, counts in pixels.items():
+        total = counts.sum()
+        if total:
+            report.class_share[split] = {
+                c.name: float(counts[c.id] / total) for c in classes.CLASSES if counts[c.id]
+            }
+    return report
+
+
+def _check_episode(
+    ep: Path, town: str, split: str, width: int, height: int, report: Report, pixels: dict[str, np.ndarray]
+) -> None:
+    meta = json.loads((ep / EPISODE_JSON).read_text(encoding="utf-8"))
+    n = int(meta.get("n_frames", -1))
+    if meta.get("town") != town:
+        report.problems.append(f"{ep / EPISODE_JSON}: town is {meta.get('town')!r}, but it lies under {town}")
+    if meta.get("split") != split:
+        report.problems.append(f"{ep / EPISODE_JSON}: split is {meta.get('split')!r}, info.json says {split}")
+    lines = (
+        (ep / FRAMES_JSONL).read_text(encoding="utf-8").splitlines() if (ep / FRAMES_JSONL).is_file() else []
+    )
+    if len(lines) != n:
+        report.problems.append(f"{ep / FRAMES_JSONL}: {len(lines)} lines for {n} frames")
+    kind = meta.get("weather", {}).get("kind", "?")
+    kind = kind if kind == "dynamic" else meta.get("weather", {}).get("preset", kind)
+    report.weather[kind] = report.weather.get(kind, 0) + 1
+    good = 0
+    for index in range(max(n, 0)):
+        name = FRAME_PNG.format(index=index)
+        rgb, labels, depth = (_read(ep / d / name) for d in (RGB_DIR, LABELS_DIR, DEPTH_DIR))
+        missing = [d for d, img in ((RGB_DIR, rgb), (LABELS_DIR, labels), (DEPTH_DIR, depth)) if img is None]
+        if missing:
+            report.problems.extend(f"{ep / d / name}: missing or unreadable" for d in missing)
+            continue
+        if rgb.shape != (height, width, 3):
+            report.problems.append(
+                f"{ep / RGB_DIR / name}: shape {rgb.shape}, expected ({height}, {width}, 3)"
+            )
+        if labels.shape != (height, width) or labels.dtype != np.uint8:
+            report.problems.append(
+                f"{ep / LABELS_DIR / name}: {labels.dtype} {labels.shape}, expected uint8 ({height}, {width})"
+            )
+            continue
+        if labels.max() >= classes.N_CLASSES:
+            bad = sorted(set(np.unique(labels[labels >= classes.N_CLASSES]).tolist()))
+            report.problems.append(
+                f"{ep / LABELS_DIR / name}: label id(s) {bad} outside the {classes.N_CLASSES}-class table"
+            )
+        if depth.shape != (height, width) or depth.dtype != np.uint16:
+            report.problems.append(f"{ep / DEPTH_DIR / name}: {depth.dtype} {depth.shape}, expected uint16")
+        pixels[split] += np.bincount(labels.ravel(), minlength=256)
+        good += 1
+    extra = sorted(p.name for p in (ep / RGB_DIR).glob("*.png"))[n:] if (ep / RGB_DIR).is_dir() else []
+    if extra:
+        report.problems.append(f"{ep / RGB_DIR}: {len(extra)} frame(s) beyond n_frames={n}, e.g. {extra[0]}")
+    report.frames[split] = report.frames.get(split, 0) + good
+    report.frames_per_town[town] = report.frames_per_town.get(town, 0) + good
+
+
+def format_report(report: Report) -> str:
+    lines = []
+    lines.append("frames per split: " + ", ".join(f"{s} {report.frames.get(s, 0)}" for s in SPLITS))
+    lines.append(
+        "frames per town:  " + ", ".join(f"{t} {n}" for t, n in sorted(report.frames_per_town.items()))
+    )
+    lines.append("episodes by weather: " + ", ".join(f"{k} {v}" for k, v in sorted(report.weather.items())))
+    for split, share in report.class_share.items():
+        top = sorted(share.items(), key=lambda kv: -kv[1])
+        lines.append(f"class pixels ({split}): " + ", ".join(f"{k} {100 * v:.2f}%" for k, v in top))
+    if report.problems:
+        lines.append(f"{len(report.problems)} problem(s):")
+        lines.extend(f"  {p}" for p in report.problems[:50])
+        if len(report.problems) > 50:
+            lines.append(f"  ... and {len(report.problems) - 50} more")
+    else:
+        lines.append("ok: no problems found")
+    return "\n".join(lines)
+
+
+def summary(report: Report) -> dict[str, Any]:
+    return {
+        "ok": report.ok,
+        "frames": report.frames,
+        "frames_per_town": report.frames_per_town,
+        "weather": report.weather,
+        "problems": len(report.problems),
+    }

@@ -1,0 +1,312 @@
+"""`simdata generate`: a whole dataset — towns, episodes in parallel, town-wise splits — resumable and checked.
+
+Each episode is an independent task (its own seed), so the output is the same bytes
+whatever the worker count, the backend, or how often the run was interrupted. Complete
+episodes are skipped on a rerun; partial ones are redone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import queue as queue_module
+import shutil
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from simdata import __version__, classes
+from simdata.dataset import (
+    EPISODE_JSON,
+    EPISODES_DIR,
+    FORMAT_VERSION,
+    INFO_JSON,
+    TOWNS_DIR,
+    Dataset,
+    DatasetInfo,
+    default_splits,
+    is_complete_episode,
+    write_info,
+)
+from simdata.episode import RecordConfig
+from simdata.towns import build_towns, plan_towns
+
+TIMES = ("Noon", "Sunset", "Night")
+WEATHERS = ("Clear", "Cloudy", "Wet", "SoftRain", "HardRain", "Fog")
+BACKENDS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """What `simdata generate` makes. Saved in info.json; a rerun must ask for the same."""
+
+    towns: int
+    episodes_per_town: int = 5
+    frames_per_episode: int = 96
+    fps: float = 10.0
+    width: int = 512
+    height: int = 256
+    seed: int = 0
+    # share of episodes whose weather changes as they run (the paper's CL data: ~80%)
+    dynamic_fraction: float = 0.8
+    warmup_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        if self.towns < 1:
+            raise ValueError(f"towns must be >= 1, got {self.towns}")
+        if self.episodes_per_town < 1:
+            raise ValueError(f"episodes_per_town must be >= 1, got {self.episodes_per_town}")
+        if self.frames_per_episode < 1:
+            raise ValueError(f"frames_per_episode must be >= 1, got {self.frames_per_episode}")
+        if not 0.0 <= self.dynamic_fraction <= 1.0:
+            raise ValueError(f"dynamic_fraction must be in [0, 1], got {self.dynamic_fraction}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        RecordConfig(
+            frames=self.frames_per_episode,
+            fps=self.fps,
+            width=self.width,
+            height=self.height,
+            warmup_s=self.warmup_s,
+        )  # validates the rest
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class EpisodePlan:
+    town: str
+    name: str
+    config: RecordConfig
+
+    @property
+    def key(self) -> str:
+        return f"{self.town}/{self.name}"
+
+
+def plan_episodes(config: GenerateConfig, towns: list[str]) -> list[EpisodePlan]:
+    """Every episode of the dataset with its seed and weather.
+
+    In each town, dynamic episodes start from Noon, Sunset and Night in turn, and the preset
+    episodes cycle through the times too, so every split sees day, dusk and night.
+    """
+    plans = []
+    n = config.episodes_per_town
+    n_dynamic = int(round(config.dynamic_fraction * n))
+    for t, town in enumerate(towns):
+        rng = np.random.default_rng([config.seed, t])
+        for e in range(n):
+            time_of_day = TIMES[(e + t) % len(TIMES)]
+            weather = str(rng.choice(WEATHERS))
+            seed = int(config.seed * 100_000 + t * 1_000 + e)
+            if e < n_dynamic:
+                kind, start = "dynamic", f"{weather}{time_of_day}"
+            else:
+                kind, start = f"{weather}{time_of_day}", None
+            record = RecordConfig(
+                frames=config.frames_per_episode,
+                fps=config.fps,
+                width=config.width,
+                height=config.height,
+                weather=kind,
+                weather_start=start,
+                seed=seed,
+                warmup_s=config.warmup_s,
+            )
+            plans.append(EpisodePlan(town=town, name=f"ep{e:03d}", config=record))
+    return plans
+
+
+def _episode_matches(folder: Path, plan: EpisodePlan) -> bool:
+    import json  # noqa: PLC0415
+
+    try:
+        meta = json.loads((folder / EPISODE_JSON).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return meta.get("config") == asdict(plan.config)
+
+
+def prepare_output(out: Path, config: GenerateConfig, overwrite: bool) -> None:
+    """Refuse a folder that holds something else; clear leftovers of interrupted runs."""
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"{out} is a file; give a folder to --out")
+    if (out / INFO_JSON).is_file():
+        info = Dataset(out).info  # raises on an unknown format version
+        if info.config != config.to_dict() and not overwrite:
+            differ = sorted(
+                k
+                for k in set(info.config) | set(config.to_dict())
+                if info.config.get(k) != config.to_dict().get(k)
+            )
+            raise FileExistsError(
+                f"{out} holds a different dataset (its {', '.join(differ)} differ from this run's); "
+                "use a new --out folder, or pass --overwrite to replace its episodes"
+            )
+    elif out.is_dir() and any(p for p in out.iterdir() if p.name not in (TOWNS_DIR, EPISODES_DIR)):
+        raise FileExistsError(f"{out} is not empty and is not a dataset; choose an empty or new --out folder")
+    episodes = out / EPISODES_DIR
+    if episodes.is_dir():
+        for stale in episodes.glob("*/.*.partial-*"):
+            shutil.rmtree(stale)  # a killed run's half episode: never visible, always redone
+
+
+# -- running one episode (in a worker process, or a Ray task) -------------------------------------
+@lru_cache(maxsize=2)
+def _world(town_dir: str):
+    from simdata.episode import load_world  # noqa: PLC0415
+
+    return load_world(Path(town_dir))
+
+
+def _init_worker(threads: int) -> None:
+    # llvmpipe reads this when the first GL context is made: workers must not fight over cores
+    os.environ["LP_NUM_THREADS"] = str(threads)
+
+
+def record_task(town_dir: str, out_dir: str, config: dict[str, Any], split: str, progress=None) -> str:
+    """Record one episode; `progress`, a queue, receives 1 per frame."""
+    from simdata.episode import record_episode  # noqa: PLC0415
+
+    on_frame = (lambda _i: progress.put(1)) if progress is not None else None
+    record_episode(
+        town_dir, out_dir, RecordConfig(**config), split=split, on_frame=on_frame, world=_world(town_dir)
+    )
+    return out_dir
+
+
+def _run_local(jobs: list[tuple], workers: int, on_frames: Callable[[int], None]) -> None:
+    if workers == 1:
+        for job in jobs:
+            record_task(*job, progress=_Counter(on_frames))
+        return
+    ctx = get_context("spawn")  # a fresh interpreter per worker: no forked GL or SUMO state
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with (
+        ctx.Manager() as manager,
+        ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(threads,)) as pool,
+    ):
+        progress = manager.Queue()
+        futures = [pool.submit(record_task, *job, progress=progress) for job in jobs]
+        done = threading.Event()
+
+        def drain() -> None:
+            while not done.is_set() or not progress.empty():
+                try:
+                    on_frames(progress.get(timeout=0.2))
+                except queue_module.Empty:
+                    continue
+
+        reader = threading.Thread(target=drain, daemon=True)
+        reader.start()
+        try:
+            for future in futures:
+                future.result()
+        finally:
+            done.set()
+            reader.join()
+
+
+class _Counter:
+    """A queue stand-in for in-process runs: put() reports straight to the progress bar."""
+
+    def __init__(self, on_frames: Callable[[int], None]) -> None:
+        self.on_frames = on_frames
+
+    def put(self, n: int) -> None:
+        self.on_frames(n)
+
+
+def generate(
+    config: GenerateConfig,
+    out: str | Path,
+    *,
+    workers: int = 1,
+    backend: str = "local",
+    address: str | None = None,
+    overwrite: bool = False,
+    on_frames: Callable[[int], None] | None = None,
+    on_plan: Callable[[int, int], None] | None = None,
+) -> DatasetInfo:
+    """Build (or finish) the dataset at `out`; returns its info.json record."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; use one of {BACKENDS}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    out = Path(out)
+    prepare_output(out, config, overwrite)
+    out.mkdir(parents=True, exist_ok=True)
+    specs = plan_towns(config.towns, seed=config.seed)
+    build_towns(specs, out / TOWNS_DIR, overwrite=overwrite, workers=min(workers, 2))
+    towns = [s.id for s in specs]
+    splits = default_splits(towns)
+    split_of = {t: s for s, ts in splits.items() for t in ts}
+    camera = dataclasses.replace(RecordConfig(), width=config.width, height=config.height).camera()
+    info = DatasetInfo(
+        format_version=FORMAT_VERSION,
+        generator_version=__version__,
+        config=config.to_dict(),
+        classes=classes.table(),
+        camera=camera.to_dict(),
+        fps=config.fps,
+        splits=splits,
+    )
+    write_info(out, info)
+    plans = plan_episodes(config, towns)
+    todo = []
+    for plan in plans:
+        folder = out / EPISODES_DIR / plan.town / plan.name
+        if is_complete_episode(folder) and _episode_matches(folder, plan):
+            continue
+        if is_complete_episode(folder) and not overwrite:
+            raise FileExistsError(
+                f"{folder} is a complete episode made with other settings; pass --overwrite to replace it"
+            )
+        todo.append(plan)
+    if on_plan is not None:
+        on_plan(len(plans) * config.frames_per_episode, len(todo) * config.frames_per_episode)
+    jobs = [
+        (
+            str(out / TOWNS_DIR / p.town),
+            str(out / EPISODES_DIR / p.town / p.name),
+            asdict(p.config),
+            split_of[p.town],
+        )
+        for p in todo
+    ]
+    report = on_frames or (lambda _n: None)
+    if backend == "local":
+        _run_local(jobs, workers, report)
+    else:
+        from simdata.distributed import run_ray  # noqa: PLC0415 - Ray is an optional extra
+
+        run_ray(jobs, address=address, on_frames=report)
+    final = dataclasses.replace(info, totals=totals(out, splits), complete=True)
+    write_info(out, final)
+    return final
+
+
+def totals(out: Path, splits: dict[str, list[str]]) -> dict[str, Any]:
+    """Frames and episodes per split and per town, and episodes per weather kind."""
+    dataset = Dataset(out)
+    result: dict[str, Any] = {"frames": {}, "episodes": {}, "frames_per_town": {}, "weather": {}}
+    for split in splits:
+        episodes = dataset.episodes(split)
+        result["frames"][split] = sum(e.n_frames for e in episodes)
+        result["episodes"][split] = len(episodes)
+    for episode in dataset.episodes():
+        result["frames_per_town"][episode.town] = (
+            result["frames_per_town"].get(episode.town, 0) + episode.n_frames
+        )
+        weather = Dataset.episode_meta(episode)["weather"]
+        kind = "dynamic" if weather["kind"] == "dynamic" else weather["preset"]
+        result["weather"][kind] = result["weather"].get(kind, 0) + 1
+    return result

@@ -1,0 +1,234 @@
+"""`simdata view`: an MP4 of an episode (RGB | labels | depth, weather written on it) and an
+HTML page for a whole dataset that opens in a browser with no server."""
+
+from __future__ import annotations
+
+import base64
+import html
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from simdata.check import Report, check_dataset
+from simdata.dataset import TOWNS_DIR, Dataset, EpisodeRef
+from simdata.gallery import panel
+
+VIEW_DIR = "view"
+PATH_COLOURS = [
+    (230, 25, 75),
+    (60, 180, 75),
+    (0, 130, 200),
+    (245, 130, 48),
+    (145, 30, 180),
+    (70, 240, 240),
+    (240, 50, 230),
+    (210, 245, 60),
+]
+
+
+def _weather_text(weather: dict[str, float], t_s: float) -> str:
+    return (
+        f"t {t_s:5.1f}s  cloud {weather['cloudiness']:3.0f}  rain {weather['precipitation']:3.0f}  "
+        f"wet {weather['wetness']:3.0f}  fog {weather['fog_density']:3.0f}  sun {weather['sun_altitude_angle']:4.0f}"
+    )
+
+
+def write_video(episode: EpisodeRef, path: Path, fps: float) -> Path:
+    """An MP4 (MPEG-4 part 2) of the episode: RGB | colourised labels | depth, weather written on top."""
+    frames = Dataset.frames_meta(episode)
+    first = Dataset.load_frame(episode, 0)
+    h, w = first["labels"].shape
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial.mp4")
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (3 * w, h))
+    if not writer.isOpened():
+        raise RuntimeError(f"OpenCV cannot write MP4 to {path}")
+    try:
+        t0 = frames[0]["sim_time_s"]
+        for index, meta in enumerate(frames):
+            f = Dataset.load_frame(episode, index)
+            img = np.ascontiguousarray(panel(f["rgb"], f["labels"], f["depth"])[:, :, ::-1])
+            text = _weather_text(meta["weather"], meta["sim_time_s"] - t0)
+            scale = max(0.35, h / 600)
+            cv2.putText(
+                img,
+                text,
+                (6, int(18 * scale / 0.43)),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                scale,
+                (0, 0, 0),
+                3,
+                cv2.LINE_AA,
+            )
+            cv2.putText(
+                img,
+                text,
+                (6, int(18 * scale / 0.43)),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                scale,
+                (255, 255, 255),
+                1,
+                cv2.LINE_AA,
+            )
+            writer.write(img)
+    finally:
+        writer.release()
+    tmp.replace(path)
+    return path
+
+
+def _png64(rgb: np.ndarray, fmt: str = ".png") -> str:
+    ok, data = cv2.imencode(fmt, np.ascontiguousarray(rgb[:, :, ::-1]))
+    if not ok:
+        raise RuntimeError("could not encode an image for the page")
+    mime = "image/png" if fmt == ".png" else "image/jpeg"
+    return f"data:{mime};base64,{base64.b64encode(data.tobytes()).decode()}"
+
+
+def town_map(root: Path, town: str, episodes: list[EpisodeRef], size_px: int = 420) -> np.ndarray:
+    """A top-down map: roads grey, sidewalks light, each episode's ego path in its colour."""
+    from simdata.network import read_network  # noqa: PLC0415
+
+    net = read_network(root / TOWNS_DIR / town / "net.net.xml")
+    xmin, ymin, xmax, ymax = net.bounds
+    scale = (size_px - 20) / max(xmax - xmin, ymax - ymin, 1.0)
+    img = np.full((size_px, size_px, 3), (235, 240, 230), np.uint8)
+
+    def px(points: np.ndarray) -> np.ndarray:
+        p = np.asarray(points, dtype=np.float64)[:, :2]
+        return np.column_stack(
+            [10 + (p[:, 0] - xmin) * scale, size_px - 10 - (p[:, 1] - ymin) * scale]
+        ).astype(np.int32)
+
+    for lane in net.sidewalk_lanes():
+        cv2.polylines(img, [px(lane.shape)], False, (205, 200, 210), max(1, int(lane.width_m * scale)))
+    for lane in net.driving_lanes():
+        cv2.polylines(img, [px(lane.shape)], False, (120, 120, 125), max(1, int(lane.width_m * scale)))
+    for junction in net.junctions.values():
+        if len(junction.polygon) >= 3:
+            cv2.fillPoly(img, [px(junction.polygon)], (120, 120, 125))
+    for k, episode in enumerate(episodes):
+        path = np.array([f["ego"]["center"][:2] for f in Dataset.frames_meta(episode)])
+        colour = PATH_COLOURS[k % len(PATH_COLOURS)]
+        cv2.polylines(img, [px(path)], False, colour, 3, cv2.LINE_AA)
+        cv2.circle(img, tuple(int(v) for v in px(path[:1])[0]), 5, colour, -1, cv2.LINE_AA)
+    return img
+
+
+def _timeline_svg(frames: list[dict[str, Any]], width: int = 260, height: int = 60) -> str:
+    """Cloudiness, rain, fog and sun altitude across an episode, as a small inline SVG."""
+    series = {
+        "cloudiness": ("#888", 0, 100),
+        "precipitation": ("#2a6ad8", 0, 100),
+        "fog_density": ("#999c", 0, 100),
+        "sun_altitude_angle": ("#e0a010", -90, 90),
+    }
+    n = max(len(frames) - 1, 1)
+    lines = []
+    for key, (colour, lo, hi) in series.items():
+        pts = " ".join(
+            f"{i * width / n:.1f},{height - (f['weather'][key] - lo) / (hi - lo) * height:.1f}"
+            for i, f in enumerate(frames)
+        )
+        lines.append(f'<polyline fill="none" stroke="{colour}" stroke-width="1.5" points="{pts}"/>')
+    return (
+        f'<svg width="{width}" height="{height}" viewBox="0 0 {width} {height}">'
+        f'<rect width="{width}" height="{height}" fill="#f6f6f6"/>{"".join(lines)}</svg>'
+    )
+
+
+def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -> Path:
+    dataset = Dataset(root)
+    info = dataset.info
+    parts = [
+        f"<!doctype html><meta charset='utf-8'><title>{html.escape(root.name)} — simdata dataset</title>",
+        "<style>body{font-family:sans-serif;margin:24px;color:#222}h2{margin-top:32px}"
+        "table{border-collapse:collapse}td,th{padding:3px 8px;border-bottom:1px solid #ddd;text-align:left}"
+        ".ep{display:inline-block;vertical-align:top;margin:6px 12px 6px 0}.ep img{display:block}"
+        ".legend span{display:inline-block;width:12px;height:12px;margin:0 4px 0 10px}</style>",
+        f"<h1>Dataset {html.escape(root.name)}</h1>",
+        f"<p>format v{info.format_version}, simdata {html.escape(info.generator_version)}, "
+        f"{info.camera['width']}x{info.camera['height']} at {info.fps:g} fps. "
+        + " · ".join(
+            f"{s}: {', '.join(t) or '—'} ({report.frames.get(s, 0)} frames)" for s, t in info.splits.items()
+        )
+        + "</p>",
+        "<p class='legend'>weather lines: <span style='background:#888'></span>cloudiness"
+        "<span style='background:#2a6ad8'></span>rain<span style='background:#999'></span>fog"
+        "<span style='background:#e0a010'></span>sun altitude</p>",
+    ]
+    if report.problems:
+        parts.append(f"<p style='color:#b00'>{len(report.problems)} problem(s) found by simdata check.</p>")
+    parts.append(
+        "<h2>Class pixels per split</h2><table><tr><th>class</th>"
+        + "".join(f"<th>{s}</th>" for s in report.class_share)
+        + "</tr>"
+    )
+    names = sorted(
+        {n for share in report.class_share.values() for n in share},
+        key=lambda n: -max(s.get(n, 0) for s in report.class_share.values()),
+    )
+    for name in names:
+        parts.append(
+            f"<tr><td>{name}</td>"
+            + "".join(f"<td>{100 * s.get(name, 0):.2f}%</td>" for s in report.class_share.values())
+            + "</tr>"
+        )
+    parts.append("</table>")
+    for town in dataset.towns:
+        episodes = dataset.episodes(town=town)
+        split = info.split_of(town)
+        parts.append(
+            f"<h2>{town} ({split})</h2><div class='ep'><img src='{_png64(town_map(root, town, episodes))}'"
+            " alt='map'></div>"
+        )
+        for k, episode in enumerate(episodes):
+            frames = Dataset.frames_meta(episode)
+            meta = Dataset.episode_meta(episode)
+            weather = meta["weather"]
+            label = (
+                "dynamic" + (f" from {weather['start_preset']}" if weather.get("start_preset") else "")
+                if weather["kind"] == "dynamic"
+                else weather["preset"]
+            )
+            thumbs = "".join(
+                f"<img src='{_png64(cv2.resize(Dataset.load_frame(episode, i)['rgb'], (192, 96)), '.jpg')}' "
+                f"style='display:inline' alt='frame {i}'>"
+                for i in (0, episode.n_frames // 2, episode.n_frames - 1)
+            )
+            colour = "#%02x%02x%02x" % PATH_COLOURS[k % len(PATH_COLOURS)]
+            video = videos.get(episode.key)
+            link = f" · <a href='{html.escape(video)}'>video</a>" if video else ""
+            parts.append(
+                f"<div class='ep'><b style='color:{colour}'>{episode.name}</b> · {label} · "
+                f"{episode.n_frames} frames{link}<br>{thumbs}{_timeline_svg(frames)}</div>"
+            )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(parts) + "\n", encoding="utf-8")
+    return path
+
+
+def view(root: str | Path, episode: str | None = None, out: str | Path | None = None) -> dict[str, Path]:
+    """Write the dataset page and MP4s (one per town, or the one `episode` = TOWN/EPISODE)."""
+    root = Path(root)
+    dataset = Dataset(root)
+    target = Path(out) if out else root / VIEW_DIR
+    if episode is not None:
+        match = [e for e in dataset.episodes() if e.key == episode]
+        if not match:
+            keys = ", ".join(e.key for e in dataset.episodes()[:8])
+            raise ValueError(f"no episode {episode!r} in {root}; episodes look like {keys}")
+        path = target if target.suffix == ".mp4" else target / f"{match[0].town}_{match[0].name}.mp4"
+        return {"video": write_video(match[0], path, dataset.info.fps)}
+    videos = {}
+    written = {}
+    for town in dataset.towns:
+        episodes = dataset.episodes(town=town)
+        if episodes:
+            path = write_video(episodes[0], target / f"{town}_{episodes[0].name}.mp4", dataset.info.fps)
+            videos[episodes[0].key] = path.name
+            written[episodes[0].key] = path
+    written["page"] = write_page(root, check_dataset(root), videos, target / "index.html")
+    return written
