@@ -1,4 +1,4 @@
-"""The on-disk dataset format (v1): paths, an episode writer that never leaves half an episode, and the reader.
+"""The on-disk dataset format (v1): paths, an episode writer that never leaves half an episode, a reader.
 
 No SUMO and no OpenGL here: driveguard reads datasets through this module alone.
 

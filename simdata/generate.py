@@ -1,4 +1,4 @@
-"""`simdata generate`: a whole dataset — towns, episodes in parallel, town-wise splits — resumable and checked.
+"""`simdata generate`: a whole dataset (towns, episodes in parallel, town-wise splits), resumable.
 
 Each episode is an independent task (its own seed), so the output is the same bytes
 whatever the worker count, the backend, or how often the run was interrupted. Complete

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from simdata.check import Report, check_dataset
-from simdata.dataset import TOWNS_DIR, Dataset, EpisodeRef
+from simdata.dataset import SPLITS, TOWNS_DIR, Dataset, EpisodeRef
 from simdata.gallery import panel
 
 VIEW_DIR = "view"
@@ -31,7 +31,8 @@ PATH_COLOURS = [
 def _weather_text(weather: dict[str, float], t_s: float) -> str:
     return (
         f"t {t_s:5.1f}s  cloud {weather['cloudiness']:3.0f}  rain {weather['precipitation']:3.0f}  "
-        f"wet {weather['wetness']:3.0f}  fog {weather['fog_density']:3.0f}  sun {weather['sun_altitude_angle']:4.0f}"
+        f"wet {weather['wetness']:3.0f}  fog {weather['fog_density']:3.0f}  "
+        f"sun {weather['sun_altitude_angle']:4.0f}"
     )
 
 
@@ -51,26 +52,11 @@ def write_video(episode: EpisodeRef, path: Path, fps: float) -> Path:
             f = Dataset.load_frame(episode, index)
             img = np.ascontiguousarray(panel(f["rgb"], f["labels"], f["depth"])[:, :, ::-1])
             text = _weather_text(meta["weather"], meta["sim_time_s"] - t0)
-            scale = max(0.35, h / 600)
+            scale = max(0.35, h / 640)
+            (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+            img[: th + base + 8, : tw + 12] //= 3  # a dark band keeps the text readable on any frame
             cv2.putText(
-                img,
-                text,
-                (6, int(18 * scale / 0.43)),
-                cv2.FONT_HERSHEY_SIMPLEX,
-                scale,
-                (0, 0, 0),
-                3,
-                cv2.LINE_AA,
-            )
-            cv2.putText(
-                img,
-                text,
-                (6, int(18 * scale / 0.43)),
-                cv2.FONT_HERSHEY_SIMPLEX,
-                scale,
-                (255, 255, 255),
-                1,
-                cv2.LINE_AA,
+                img, text, (6, th + 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA
             )
             writer.write(img)
     finally:
@@ -152,7 +138,9 @@ def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -
         f"<p>format v{info.format_version}, simdata {html.escape(info.generator_version)}, "
         f"{info.camera['width']}x{info.camera['height']} at {info.fps:g} fps. "
         + " · ".join(
-            f"{s}: {', '.join(t) or '—'} ({report.frames.get(s, 0)} frames)" for s, t in info.splits.items()
+            f"{s}: {', '.join(t) or '—'} ({report.frames.get(s, 0)} frames)"
+            for s in SPLITS
+            if (t := info.splits.get(s)) is not None
         )
         + "</p>",
         "<p class='legend'>weather lines: <span style='background:#888'></span>cloudiness"
@@ -198,7 +186,7 @@ def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -
                 f"style='display:inline' alt='frame {i}'>"
                 for i in (0, episode.n_frames // 2, episode.n_frames - 1)
             )
-            colour = "#%02x%02x%02x" % PATH_COLOURS[k % len(PATH_COLOURS)]
+            colour = "#{:02x}{:02x}{:02x}".format(*PATH_COLOURS[k % len(PATH_COLOURS)])
             video = videos.get(episode.key)
             link = f" · <a href='{html.escape(video)}'>video</a>" if video else ""
             parts.append(

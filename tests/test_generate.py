@@ -1,0 +1,202 @@
+"""Generating datasets: same bytes however it runs, safe reruns, checks that find defects."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simdata.check import check_dataset
+from simdata.cli import main
+from simdata.dataset import INFO_JSON, Dataset, EpisodeWriter, default_splits
+from simdata.generate import GenerateConfig, generate
+
+TINY = GenerateConfig(towns=2, episodes_per_town=2, frames_per_episode=3, width=64, height=32, seed=0,
+                      dynamic_fraction=0.5, warmup_s=10.0)
+TINY_ARGS = ["--towns", "2", "--episodes-per-town", "2", "--frames-per-episode", "3", "--size", "64x32",
+             "--dynamic-fraction", "0.5", "--warmup-s", "10"]
+
+
+def _with_towns(towns_dir: Path, out: Path) -> Path:
+    """Start a dataset folder with the session's towns, so generate keeps them instead of building."""
+    for town in ("town01", "town02"):
+        shutil.copytree(towns_dir / town, out / "towns" / town)
+    return out
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and "view" not in p.parts}
+
+
+@pytest.fixture(scope="module")
+def reference(towns_dir, tmp_path_factory):
+    out = _with_towns(towns_dir, tmp_path_factory.mktemp("ref"))
+    generate(TINY, out, workers=1)
+    return out
+
+
+def test_the_dataset_has_splits_totals_and_passes_check(reference):
+    info = Dataset(reference).info
+    assert info.complete and info.splits == {"train": ["town01"], "val": [], "test": ["town02"]}
+    assert info.totals["frames"] == {"train": 6, "val": 0, "test": 6}
+    assert sum(info.totals["weather"].values()) == 4 and info.totals["weather"].get("dynamic") == 2
+    report = check_dataset(reference)
+    assert report.ok, report.problems
+    assert report.frames == {"train": 6, "test": 6}
+    assert "Road" in report.class_share["train"]
+
+
+def test_two_workers_give_the_same_bytes(towns_dir, reference, tmp_path):
+    out = _with_towns(towns_dir, tmp_path / "ds")
+    generate(TINY, out, workers=2)
+    assert _files(out) == _files(reference)
+
+
+def test_a_killed_run_then_a_rerun_gives_the_same_bytes(towns_dir, reference, tmp_path):
+    out = _with_towns(towns_dir, tmp_path / "ds")
+    cmd = [sys.executable, "-m", "simdata.cli", "generate", *TINY_ARGS, "--out", str(out), "--workers", "1", "-q"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        partial = list((out / "episodes").glob("*/.*.partial-*/rgb/*.png")) if (out / "episodes").exists() else []
+        complete = list((out / "episodes").glob("*/ep*/episode.json")) if (out / "episodes").exists() else []
+        if partial and complete:  # one episode done, the next half written
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert list((out / "episodes").glob("*/.*.partial-*")), "a partial episode was left by the kill"
+    generate(TINY, out, workers=1)
+    assert _files(out) == _files(reference)
+    assert not list((out / "episodes").glob("*/.*"))
+
+
+def test_the_ray_backend_matches_the_local_one(towns_dir, reference, tmp_path):
+    pytest.importorskip("ray", reason="the Ray backend is the optional [ray] extra")
+    out = _with_towns(towns_dir, tmp_path / "ds")
+    generate(TINY, out, backend="ray")
+    assert _files(out) == _files(reference)
+
+
+def test_the_reader_round_trips_what_the_writer_wrote(tmp_path):
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (8, 16, 3), dtype=np.uint8)
+    labels = rng.integers(0, 23, (8, 16), dtype=np.uint8)
+    depth = rng.uniform(0.5, 300.0, (8, 16)).astype(np.float32)
+    depth[0, :3] = 0.0
+    ep = tmp_path / "ds" / "episodes" / "town01" / "ep000"
+    with EpisodeWriter(ep) as writer:
+        for i in range(2):
+            writer.add_frame(rgb, labels, depth, {"sim_time_s": i * 0.1, "note": "x"})
+        writer.finish({"town": "town01", "split": "train"})
+    from simdata.dataset import DatasetInfo, write_info
+
+    write_info(tmp_path / "ds", DatasetInfo(format_version=1, generator_version="t", config={}, classes=[],
+                                            camera={"width": 16, "height": 8}, fps=10.0,
+                                            splits=default_splits(["town01"])))
+    dataset = Dataset(tmp_path / "ds")
+    [episode] = dataset.episodes("train")
+    frame = dataset.load_frame(episode, 1)
+    assert np.array_equal(frame["rgb"], rgb) and np.array_equal(frame["labels"], labels)
+    np.testing.assert_allclose(frame["depth"], depth, atol=0.005 + 1e-6)
+    assert (frame["depth"][0, :3] == 0).all()
+    assert [m["note"] for m in dataset.frames_meta(episode)] == ["x", "x"]
+    assert list(dataset.pairs("train")) == [(episode, 0, 1)]
+    with pytest.raises(IndexError, match="frame 2 is outside town01/ep000"):
+        dataset.load_frame(episode, 2)
+
+
+def _copy(reference: Path, tmp_path: Path) -> Path:
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    return out
+
+
+def test_check_finds_a_deleted_frame(reference, tmp_path):
+    out = _copy(reference, tmp_path)
+    (out / "episodes" / "town01" / "ep001" / "labels" / "000001.png").unlink()
+    report = check_dataset(out)
+    assert not report.ok and any("ep001/labels/000001.png: missing" in p for p in report.problems)
+    assert main(["check", str(out), "-q"]) == 1
+
+
+def test_check_finds_a_label_outside_the_table(reference, tmp_path):
+    import cv2
+
+    out = _copy(reference, tmp_path)
+    path = out / "episodes" / "town02" / "ep000" / "labels" / "000000.png"
+    labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    labels[0, 0] = 99
+    cv2.imwrite(str(path), labels)
+    report = check_dataset(out)
+    assert any("000000.png: label id(s) [99] outside" in p for p in report.problems)
+
+
+def test_check_finds_a_town_in_two_splits(reference, tmp_path):
+    out = _copy(reference, tmp_path)
+    info = json.loads((out / INFO_JSON).read_text())
+    info["splits"]["val"] = ["town01"]
+    (out / INFO_JSON).write_text(json.dumps(info))
+    report = check_dataset(out)
+    assert any("town town01 is in two splits" in p for p in report.problems)
+
+
+def test_a_different_config_is_refused_and_nothing_is_touched(reference, tmp_path, capsys):
+    out = _copy(reference, tmp_path)
+    before = _files(out)
+    args = [a if a != "3" else "4" for a in TINY_ARGS]  # 4 frames per episode instead of 3
+    assert main(["generate", *args, "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "holds a different dataset" in err and "frames_per_episode" in err and "--overwrite" in err
+    assert _files(out) == before
+
+
+def test_an_unknown_format_version_is_named(reference, tmp_path, capsys):
+    out = _copy(reference, tmp_path)
+    info = json.loads((out / INFO_JSON).read_text())
+    info["format_version"] = 7
+    (out / INFO_JSON).write_text(json.dumps(info))
+    assert main(["generate", *TINY_ARGS, "--out", str(out), "-q"]) == 2
+    assert "format version 7 is not supported" in capsys.readouterr().err
+    assert main(["check", str(out), "-q"]) == 1
+
+
+def test_a_folder_that_is_not_a_dataset_is_refused(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["generate", *TINY_ARGS, "--out", str(tmp_path), "-q"]) == 2
+    assert "is not empty and is not a dataset" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--towns", "0"], "--towns: must be >= 1, got 0"),
+    (["--towns", "abc"], "--towns: must be a whole number >= 1, got 'abc'"),
+    (["--towns", "2", "--frames-per-episode", "-3"], "--frames-per-episode: must be >= 1, got -3"),
+    (["--towns", "2", "--size", "big"], "size must be WxH"),
+])
+def test_bad_generate_arguments_are_named(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["generate", *args, "--out", str(tmp_path / "ds")])
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "ds").exists()
+
+
+def test_view_writes_a_page_and_videos(reference, tmp_path):
+    from simdata.view import view
+
+    out = _copy(reference, tmp_path)
+    written = view(out)
+    page = written["page"].read_text()
+    assert "town01" in page and "town02" in page and page.count("<svg") == 4 and "data:image/png" in page
+    videos = [p for k, p in written.items() if k != "page"]
+    assert len(videos) == 2 and all(p.stat().st_size > 1000 for p in videos)
