@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from types import TracebackType
@@ -23,6 +22,8 @@ from typing import Any
 
 import cv2
 import numpy as np
+
+from simdata.folders import move_into_place, staging_dir
 
 FORMAT_VERSION = 1
 EPISODE_JSON = "episode.json"
@@ -77,8 +78,7 @@ class EpisodeWriter:
 
     def __init__(self, final: str | Path) -> None:
         self.final = Path(final)
-        self.final.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.partial-", dir=self.final.parent))
+        self.tmp = staging_dir(self.final)
         for sub in (RGB_DIR, LABELS_DIR, DEPTH_DIR):
             (self.tmp / sub).mkdir()
         self._frames = open(self.tmp / FRAMES_JSONL, "w", encoding="utf-8")  # noqa: SIM115
@@ -114,13 +114,7 @@ class EpisodeWriter:
         (self.tmp / EPISODE_JSON).write_text(
             json.dumps(info, indent=2, sort_keys=True) + "\n", encoding="utf-8"
         )
-        if self.final.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.old-", dir=self.final.parent))
-            os.replace(self.final, old / self.final.name)
-            os.replace(self.tmp, self.final)
-            shutil.rmtree(old)
-        else:
-            os.replace(self.tmp, self.final)
+        move_into_place(self.tmp, self.final)
         self._done = True
         return self.final
 

@@ -8,12 +8,13 @@ as the local backend's.
 
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from simdata.folders import move_into_place, staging_dir
 
 
 def _import_ray():
@@ -35,20 +36,13 @@ def read_folder(folder: Path) -> dict[str, bytes]:
 
 def write_folder(files: dict[str, bytes], final: Path) -> None:
     """Write `files` into a hidden sibling of `final`, then move it into place."""
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
+    tmp = staging_dir(final)
     try:
         for rel, data in files.items():
             path = tmp / rel
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(data)
-        if final.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=final.parent))
-            os.replace(final, old / final.name)
-            os.replace(tmp, final)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, final)
+        move_into_place(tmp, final)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import re
 import shutil
 import tempfile
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from simdata import __version__, sumo
+from simdata.folders import move_into_place, staging_dir
 from simdata.network import read_network
 from simdata.plainnet import write_plain
 from simdata.recipe import (
@@ -444,16 +444,10 @@ def build_town(spec: TownSpec, out: Path, overwrite: bool = False) -> tuple[dict
                 f"{final} already holds a different town (other recipe, seed or version); "
                 "use another --out folder, or pass --overwrite to replace it"
             )
-    staging = Path(tempfile.mkdtemp(prefix=f".{spec.id}.partial-", dir=out))
+    staging = staging_dir(final)
     try:
         info = _build_into(spec, staging)
-        if final.exists():
-            trash = Path(tempfile.mkdtemp(prefix=f".{spec.id}.old-", dir=out))
-            os.replace(final, trash / spec.id)
-            os.replace(staging, final)
-            shutil.rmtree(trash)
-        else:
-            os.replace(staging, final)
+        move_into_place(staging, final)
     finally:
         if staging.exists():
             shutil.rmtree(staging)

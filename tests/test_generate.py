@@ -19,10 +19,30 @@ from simdata.cli import main
 from simdata.dataset import INFO_JSON, Dataset, EpisodeWriter, default_splits
 from simdata.generate import GenerateConfig, generate
 
-TINY = GenerateConfig(towns=2, episodes_per_town=2, frames_per_episode=3, width=64, height=32, seed=0,
-                      dynamic_fraction=0.5, warmup_s=10.0)
-TINY_ARGS = ["--towns", "2", "--episodes-per-town", "2", "--frames-per-episode", "3", "--size", "64x32",
-             "--dynamic-fraction", "0.5", "--warmup-s", "10"]
+TINY = GenerateConfig(
+    towns=2,
+    episodes_per_town=2,
+    frames_per_episode=3,
+    width=64,
+    height=32,
+    seed=0,
+    dynamic_fraction=0.5,
+    warmup_s=10.0,
+)
+TINY_ARGS = [
+    "--towns",
+    "2",
+    "--episodes-per-town",
+    "2",
+    "--frames-per-episode",
+    "3",
+    "--size",
+    "64x32",
+    "--dynamic-fraction",
+    "0.5",
+    "--warmup-s",
+    "10",
+]
 
 
 def _with_towns(towns_dir: Path, out: Path) -> Path:
@@ -33,8 +53,11 @@ def _with_towns(towns_dir: Path, out: Path) -> Path:
 
 
 def _files(root: Path) -> dict[str, bytes]:
-    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and "view" not in p.parts}
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and "view" not in p.parts
+    }
 
 
 @pytest.fixture(scope="module")
@@ -63,11 +86,24 @@ def test_two_workers_give_the_same_bytes(towns_dir, reference, tmp_path):
 
 def test_a_killed_run_then_a_rerun_gives_the_same_bytes(towns_dir, reference, tmp_path):
     out = _with_towns(towns_dir, tmp_path / "ds")
-    cmd = [sys.executable, "-m", "simdata.cli", "generate", *TINY_ARGS, "--out", str(out), "--workers", "1", "-q"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "simdata.cli",
+        "generate",
+        *TINY_ARGS,
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "-q",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
-        partial = list((out / "episodes").glob("*/.*.partial-*/rgb/*.png")) if (out / "episodes").exists() else []
+        partial = (
+            list((out / "episodes").glob("*/.*.partial-*/rgb/*.png")) if (out / "episodes").exists() else []
+        )
         complete = list((out / "episodes").glob("*/ep*/episode.json")) if (out / "episodes").exists() else []
         if partial and complete:  # one episode done, the next half written
             break
@@ -101,9 +137,18 @@ def test_the_reader_round_trips_what_the_writer_wrote(tmp_path):
         writer.finish({"town": "town01", "split": "train"})
     from simdata.dataset import DatasetInfo, write_info
 
-    write_info(tmp_path / "ds", DatasetInfo(format_version=1, generator_version="t", config={}, classes=[],
-                                            camera={"width": 16, "height": 8}, fps=10.0,
-                                            splits=default_splits(["town01"])))
+    write_info(
+        tmp_path / "ds",
+        DatasetInfo(
+            format_version=1,
+            generator_version="t",
+            config={},
+            classes=[],
+            camera={"width": 16, "height": 8},
+            fps=10.0,
+            splits=default_splits(["town01"]),
+        ),
+    )
     dataset = Dataset(tmp_path / "ds")
     [episode] = dataset.episodes("train")
     frame = dataset.load_frame(episode, 1)
@@ -178,12 +223,15 @@ def test_a_folder_that_is_not_a_dataset_is_refused(tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--towns", "0"], "--towns: must be >= 1, got 0"),
-    (["--towns", "abc"], "--towns: must be a whole number >= 1, got 'abc'"),
-    (["--towns", "2", "--frames-per-episode", "-3"], "--frames-per-episode: must be >= 1, got -3"),
-    (["--towns", "2", "--size", "big"], "size must be WxH"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--towns", "0"], "--towns: must be >= 1, got 0"),
+        (["--towns", "abc"], "--towns: must be a whole number >= 1, got 'abc'"),
+        (["--towns", "2", "--frames-per-episode", "-3"], "--frames-per-episode: must be >= 1, got -3"),
+        (["--towns", "2", "--size", "big"], "size must be WxH"),
+    ],
+)
 def test_bad_generate_arguments_are_named(tmp_path, capsys, args, message):
     with pytest.raises(SystemExit) as exit_info:
         main(["generate", *args, "--out", str(tmp_path / "ds")])
