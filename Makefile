@@ -11,6 +11,7 @@ PYOPENGL := 3.1.10
 TOWNS ?= 5
 SEED  ?= 0
 DATA  ?= data/cl
+RUN   ?= runs/stae-ssim-mse
 
 .DEFAULT_GOAL := help
 .PHONY: help setup system-deps towns dataset train eval view bench test test-all lint clean distclean
@@ -23,7 +24,8 @@ help:
 	@echo "make test-all          the test suite including slow tests"
 	@echo "make lint              ruff"
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
-	@echo "make train|eval        not built yet (see README, Status)"
+	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); about 15 min on 2 cores"
+	@echo "make eval              not built yet (see README, Status)"
 	@echo "make setup             build the environment only"
 
 setup: $(STAMP) system-deps
@@ -55,8 +57,14 @@ view: setup
 bench: setup
 	$(BIN)/simdata bench --size 512x256 --frames 100
 	$(BIN)/simdata bench --size 1024x512 --frames 100
+	$(BIN)/driveguard bench --size 512x256
 
-train eval: setup
+# STAE with SSIM-MSE on the dataset `make dataset` wrote; reruns continue the run.
+train: setup
+	$(BIN)/driveguard train --data $(DATA) --model stae --loss ssim-mse --out $(RUN) \
+	  $(if $(wildcard $(RUN)/last.pt),--resume,)
+
+eval: setup
 	@echo "make $@: not built yet; see README.md, Status." >&2; exit 1
 
 test: setup

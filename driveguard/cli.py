@@ -1,22 +1,112 @@
-"""The `driveguard` command: attacks, restoration models, training and evaluation."""
+"""The `driveguard` command: train the restorers, describe and benchmark them."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 
 from simdata import __version__
 
 
+def _size(text: str) -> tuple[int, int]:
+    from simdata.camera import parse_size  # noqa: PLC0415
+
+    try:
+        return parse_size(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from driveguard.train import TrainConfig, train  # noqa: PLC0415
+
+    cfg = TrainConfig(
+        data=args.data,
+        out=args.out,
+        model=args.model,
+        loss=args.loss,
+        epochs=args.epochs,
+        max_steps=args.max_steps,
+        batch_size=args.batch_size,
+        crop=args.crop,
+        lr=args.lr,
+        seed=args.seed,
+        val_frames=args.val_frames,
+        device=args.device,
+        cityscapes=args.cityscapes,
+    )
+    metrics = train(cfg, resume=args.resume, progress=not args.quiet)
+    if "1" not in metrics:
+        return 0  # a non-zero torchrun rank: rank 0 validates and reports
+    summary = {"images_per_s": round(metrics["images_per_s"], 1)}
+    for level in range(1, 5):
+        m = metrics[str(level)]
+        summary[f"level{level}"] = {k: round(m[k], 4) for k in ("psnr", "ssim", "median_psnr", "median_ssim")}
+    print(json.dumps(summary))
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from driveguard.models import MODELS, count_parameters, get_model, multiply_adds  # noqa: PLC0415
+
+    w, h = args.size
+    print(f"{'model':6s} {'parameters':>11s} {'multiply-adds at ' + f'{w}x{h}':>26s}")
+    for name in MODELS:
+        model = get_model(name)
+        print(f"{name:6s} {count_parameters(model):11,d} {multiply_adds(model, w, h) / 1e9:23.2f} G")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from driveguard.bench import format_report, run_bench  # noqa: PLC0415
+
+    print(format_report(run_bench(*args.size)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="driveguard",
-        description="Restore attacked camera frames with the DriveGuard autoencoders. "
-        "Training and evaluation are not built yet; see README.md, 'Status'.",
+        prog="driveguard", description="Restore attacked camera frames with the DriveGuard autoencoders."
     )
     parser.add_argument("--version", action="version", version=f"driveguard {__version__}")
-    parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    p = sub.add_parser("train", help="train AE, SCAE or STAE on a simdata dataset")
+    p.add_argument("--data", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="RUN_DIR")
+    p.add_argument("--model", default="stae", help="ae, scae or stae (default stae)")
+    p.add_argument("--loss", default="ssim-mse", help="mse, ssim or ssim-mse (default ssim-mse)")
+    p.add_argument("--epochs", type=_positive, default=10, help="default 10; the paper trained 200")
+    p.add_argument("--max-steps", type=int, default=0, metavar="N", help="stop after N steps (0: all epochs)")
+    p.add_argument("--batch-size", type=_positive, default=8)
+    p.add_argument("--crop", type=_size, default=(256, 128), metavar="WxH")
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--val-frames", type=_positive, default=24, metavar="N", help="val frames per level")
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    p.add_argument(
+        "--cityscapes", metavar="DIR", help="also train on a Cityscapes folder (leftImg8bit[_sequence])"
+    )
+    p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_train)
+    p = sub.add_parser("info", help="parameters and multiply-adds of every model")
+    p.add_argument("--size", type=_size, default=(512, 256), metavar="WxH")
+    p.set_defaults(func=_cmd_info)
+    p = sub.add_parser("bench", help="restoration frames/s for every model and the filters")
+    p.add_argument("--size", type=_size, default=(512, 256), metavar="WxH")
+    p.set_defaults(func=_cmd_bench)
     return parser
 
 
@@ -26,7 +116,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    return 0
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, FileExistsError) as err:
+        print(f"driveguard {args.command}: error: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -1,0 +1,259 @@
+"""Torch datasets over a simdata dataset: (degraded, clean) frames, and (previous, current) pairs.
+
+Reads only through simdata.dataset. For training, 1 pair in 4 is clean (level 0) and the
+rest are attacked at levels 1-4; the clean frame, its degraded copy and the previous frame
+get the same geometric (crop, rotation, zoom) and photometric (HSV jitter, gamma)
+augmentation; the attack comes after it, so lines stay straight. Every draw comes from a
+generator seeded by (seed, epoch, index): the same seed gives the same samples in any
+worker, and a resumed run sees the data an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset as TorchDataset
+
+from driveguard.degrade import LEVELS, degrade, degrade_pair, to_float
+from simdata.dataset import SPLITS, Dataset
+
+
+@dataclass(frozen=True)
+class Augment:
+    """Training augmentation ranges."""
+
+    rotation_deg: float = 5.0
+    zoom: tuple[float, float] = (1.0, 1.2)
+    hue_deg: float = 6.0
+    saturation: tuple[float, float] = (0.8, 1.2)
+    value: tuple[float, float] = (0.8, 1.2)
+    gamma: tuple[float, float] = (0.8, 1.25)
+
+
+def _geometry(rng: np.random.Generator, size: tuple[int, int], crop: tuple[int, int], aug: Augment):
+    """One affine map (2x3) from a frame of `size` (W, H) to a crop of `crop` (W, H)."""
+    w, h = size
+    cw, ch = crop
+    zoom = rng.uniform(*aug.zoom)
+    angle = rng.uniform(-aug.rotation_deg, aug.rotation_deg)
+    # the crop's centre, kept far enough from the borders for the zoomed, rotated crop
+    cx = rng.uniform(cw / (2 * zoom), w - cw / (2 * zoom))
+    cy = rng.uniform(ch / (2 * zoom), h - ch / (2 * zoom))
+    m = cv2.getRotationMatrix2D((cx, cy), angle, zoom)
+    m[0, 2] += cw / 2 - cx
+    m[1, 2] += ch / 2 - cy
+    return m
+
+
+def _photometric(images: list[np.ndarray], rng: np.random.Generator, aug: Augment) -> list[np.ndarray]:
+    dh = rng.uniform(-aug.hue_deg, aug.hue_deg) / 2.0  # OpenCV hue is 0..180
+    ds, dv, gamma = rng.uniform(*aug.saturation), rng.uniform(*aug.value), rng.uniform(*aug.gamma)
+    out = []
+    for img in images:
+        hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
+        hsv[..., 0] = (hsv[..., 0] + dh) % 180.0
+        hsv[..., 1] = np.clip(hsv[..., 1] * ds, 0.0, 1.0)
+        hsv[..., 2] = np.clip(hsv[..., 2] * dv, 0.0, 1.0)
+        rgb = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+        out.append(np.clip(rgb, 0.0, 1.0) ** gamma)
+    return [o.astype(np.float32) for o in out]
+
+
+def _tensor(img: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
+
+
+class _Frames(TorchDataset):
+    """Shared sampling: load frames, augment them alike, attack them, make tensors."""
+
+    def __init__(
+        self, *, temporal: bool, crop, level, augment: bool, seed: int, size: tuple[int, int]
+    ) -> None:
+        if level is not None and level not in LEVELS:
+            raise ValueError(f"level must be one of {LEVELS}, got {level!r}")
+        if crop is not None and (crop[0] > size[0] or crop[1] > size[1]):
+            raise ValueError(
+                f"crop {crop[0]}x{crop[1]} is larger than the frames ({size[0]}x{size[1]}); "
+                "choose a smaller --crop"
+            )
+        if crop is not None and (crop[0] % 16 or crop[1] % 16):
+            raise ValueError(f"crop {crop[0]}x{crop[1]} must have sides divisible by 16")
+        self.size = size
+        self.temporal, self.crop, self.level, self.augment = temporal, crop, level, augment
+        self.seed, self.epoch, self.aug = seed, 0, Augment()
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw new augmentations and attacks for another epoch."""
+        self.epoch = epoch
+
+    def _load(self, index: int) -> list[np.ndarray]:
+        """[current] or [current, previous], (H, W, 3) float32 at self.size."""
+        raise NotImplementedError
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        frames = self._load(index)
+        if self.crop is not None:
+            if self.augment:
+                m = _geometry(rng, self.size, self.crop, self.aug)
+                frames = [
+                    cv2.warpAffine(f, m, self.crop, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+                    for f in frames
+                ]
+            else:
+                x0, y0 = (self.size[0] - self.crop[0]) // 2, (self.size[1] - self.crop[1]) // 2
+                frames = [f[y0 : y0 + self.crop[1], x0 : x0 + self.crop[0]] for f in frames]
+        if self.augment:
+            frames = _photometric(frames, rng, self.aug)
+        level = (
+            self.level if self.level is not None else (0 if rng.random() < 0.25 else int(rng.integers(1, 5)))
+        )
+        sample = {"clean": _tensor(frames[0]), "level": torch.tensor(level)}
+        if self.temporal:
+            previous, current, _ = degrade_pair(frames[1], frames[0], level, rng)
+            sample["previous"] = _tensor(previous)
+        else:
+            current, _ = degrade(frames[0], level, rng)
+        sample["degraded"] = _tensor(current)
+        return sample
+
+
+class RestorationFrames(_Frames):
+    """(degraded, clean[, previous degraded]) samples from one split of a simdata dataset.
+
+    Args:
+        root: the dataset folder.
+        split: train, val or test.
+        temporal: also give the previous frame (for STAE); samples start at each episode's
+            second frame.
+        crop: (W, H) of training crops; None keeps whole frames (evaluation).
+        level: a fixed attack level (evaluation); None draws 1 clean in 4, else levels 1-4.
+        augment: apply the training augmentation.
+        seed: base seed of every random draw.
+        stride: use every `stride`-th frame (to evaluate on a subset).
+    """
+
+    def __init__(
+        self,
+        root,
+        split: str,
+        *,
+        temporal: bool = False,
+        crop: tuple[int, int] | None = None,
+        level: int | None = None,
+        augment: bool = False,
+        seed: int = 0,
+        stride: int = 1,
+    ) -> None:
+        if split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}; use one of {SPLITS}")
+        self.dataset = Dataset(root)
+        episodes = self.dataset.episodes(split)
+        if not episodes:
+            raise ValueError(
+                f"split {split!r} of {root} has no episodes (towns: "
+                f"{self.dataset.info.splits.get(split) or 'none'})"
+            )
+        size = (self.dataset.info.camera["width"], self.dataset.info.camera["height"])
+        super().__init__(temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size)
+        first = 1 if temporal else 0
+        self.items = [(e, i) for e in episodes for i in range(first, e.n_frames)][::stride]
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def _load(self, index: int) -> list[np.ndarray]:
+        episode, i = self.items[index]
+        frames = [to_float(self.dataset.load_frame(episode, i)["rgb"])]
+        if self.temporal:
+            frames.append(to_float(self.dataset.load_frame(episode, i - 1)["rgb"]))
+        return frames
+
+
+CITYSCAPES_FOLDERS = ("leftImg8bit_sequence", "leftImg8bit")
+CITYSCAPES_SPLITS = {"train": "train", "val": "val", "test": "test"}
+
+
+class CityscapesFrames(_Frames):
+    """Frames of a Cityscapes folder on disk, sampled like RestorationFrames (we cannot ship it).
+
+    Reads `leftImg8bit_sequence/<split>/<city>/<city>_<seq>_<frame>_leftImg8bit.png` (whose
+    30-frame snippets give STAE its previous frames) or, without sequences,
+    `leftImg8bit/<split>/...` (then STAE's previous frame is the frame itself). City folders
+    stay in Cityscapes' own train/val/test, as towns stay in theirs. Frames are resized to
+    `size` (W, H), by default our 512x256, before cropping.
+    """
+
+    def __init__(
+        self,
+        root,
+        split: str,
+        *,
+        temporal: bool = False,
+        crop: tuple[int, int] | None = None,
+        level: int | None = None,
+        augment: bool = False,
+        seed: int = 0,
+        size: tuple[int, int] = (512, 256),
+    ) -> None:
+        from pathlib import Path  # noqa: PLC0415
+
+        if split not in CITYSCAPES_SPLITS:
+            raise ValueError(f"unknown split {split!r}; use one of {tuple(CITYSCAPES_SPLITS)}")
+        root = Path(root)
+        folder = next((root / f / split for f in CITYSCAPES_FOLDERS if (root / f / split).is_dir()), None)
+        if folder is None:
+            raise FileNotFoundError(
+                f"{root} has no leftImg8bit_sequence/{split} or leftImg8bit/{split} folder; "
+                "point --cityscapes at the folder that holds them"
+            )
+        super().__init__(temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size)
+        self.paths = sorted(folder.glob("*/*_leftImg8bit.png"))
+        if not self.paths:
+            raise ValueError(f"no *_leftImg8bit.png images under {folder}")
+        self.sequence = folder.parent.name == "leftImg8bit_sequence"
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def _read(self, path) -> np.ndarray:
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise FileNotFoundError(f"cannot read {path}")
+        img = cv2.resize(img, self.size, interpolation=cv2.INTER_AREA)
+        return to_float(np.ascontiguousarray(img[:, :, ::-1]))
+
+    def previous_path(self, index: int):
+        """The frame before `index` in its snippet (the frame itself when there is none)."""
+        path = self.paths[index]
+        city, seq, frame = path.name.split("_")[:3]
+        prev = path.with_name(f"{city}_{seq}_{int(frame) - 1:06d}_leftImg8bit.png")
+        return prev if self.sequence and prev.is_file() else path
+
+    def _load(self, index: int) -> list[np.ndarray]:
+        frames = [self._read(self.paths[index])]
+        if self.temporal:
+            frames.append(self._read(self.previous_path(index)))
+        return frames
+
+
+class Joined(TorchDataset):
+    """Several sample sources as one (our towns and Cityscapes); set_epoch reaches them all."""
+
+    def __init__(self, parts: list[_Frames]) -> None:
+        self.parts = parts
+        self.offsets = np.cumsum([0] + [len(p) for p in parts])
+
+    def set_epoch(self, epoch: int) -> None:
+        for part in self.parts:
+            part.set_epoch(epoch)
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        k = int(np.searchsorted(self.offsets, index, side="right") - 1)
+        return self.parts[k][index - int(self.offsets[k])]

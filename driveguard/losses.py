@@ -1,0 +1,47 @@
+"""Training losses and image metrics: MSE, SSIM (pytorch-msssim) and the paper's SSIM-MSE."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from pytorch_msssim import ssim as _ssim
+from torch.nn import functional as F
+
+# The paper's SSIM: an 11-pixel Gaussian window with sigma 1.5, on images in [0, 1].
+SSIM_WINDOW, SSIM_SIGMA, DATA_RANGE = 11, 1.5, 1.0
+SSIM_WEIGHT = 0.1
+
+
+def ssim(x: torch.Tensor, y: torch.Tensor, *, per_image: bool = False) -> torch.Tensor:
+    """Mean SSIM of (B, 3, H, W) batches in [0, 1] (or one value per image)."""
+    return _ssim(
+        x, y, data_range=DATA_RANGE, win_size=SSIM_WINDOW, win_sigma=SSIM_SIGMA, size_average=not per_image
+    )
+
+
+def mse_loss(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return F.mse_loss(x, y)
+
+
+def ssim_loss(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return 1.0 - ssim(x, y)
+
+
+def ssim_mse_loss(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """L = 1 * MSE + 0.1 * (1 - SSIM)."""
+    return F.mse_loss(x, y) + SSIM_WEIGHT * (1.0 - ssim(x, y))
+
+
+LOSSES = {"mse": mse_loss, "ssim": ssim_loss, "ssim-mse": ssim_mse_loss}
+
+
+def get_loss(name: str):
+    if name not in LOSSES:
+        raise ValueError(f"unknown loss {name!r}; valid: {', '.join(LOSSES)}")
+    return LOSSES[name]
+
+
+def psnr(mse: float) -> float:
+    """PSNR [dB] of images in [0, 1] from their MSE."""
+    return float("inf") if mse <= 0 else 10.0 * math.log10(DATA_RANGE**2 / mse)

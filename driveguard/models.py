@@ -1,0 +1,128 @@
+"""The DriveGuard restorers: AE, SCAE and STAE, built by name.
+
+All are fully convolutional stacks of depthwise-separable convolution + BatchNorm + ReLU:
+4 encoder layers (each halves the resolution) and 4 decoder layers (each doubles it first),
+then a 1x1 convolution to RGB and a sigmoid. Inputs need sides divisible by 16.
+
+SCAE adds the paper's two concatenation skips, joined at equal resolution:
+- encoder layer 3 (1/8 resolution) is concatenated to the input of decoder layer 2;
+- encoder layer 1 (1/2 resolution) is concatenated to the output of decoder layer 3,
+  i.e. to the input of decoder layer 4.
+STAE adds a second stream that encodes the previous frame through its own copies of the
+first two encoder layers; its output is concatenated to the current stream's before encoder
+layer 3. The layer-1 skip comes from the current frame only.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+CHANNELS = (24, 48, 96, 192)
+
+
+class SeparableConv(nn.Module):
+    """Depthwise 3x3 (with stride), pointwise 1x1, BatchNorm, ReLU."""
+
+    def __init__(self, in_chs: int, out_chs: int, stride: int = 1) -> None:
+        super().__init__()
+        self.depthwise = nn.Conv2d(in_chs, in_chs, 3, stride=stride, padding=1, groups=in_chs, bias=False)
+        self.pointwise = nn.Conv2d(in_chs, out_chs, 1, bias=False)
+        self.norm = nn.BatchNorm2d(out_chs)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.relu(self.norm(self.pointwise(self.depthwise(x))), inplace=True)
+
+
+class Up(nn.Module):
+    """A decoder layer: upsample x2 (nearest), then a separable convolution."""
+
+    def __init__(self, in_chs: int, out_chs: int) -> None:
+        super().__init__()
+        self.conv = SeparableConv(in_chs, out_chs)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv(F.interpolate(x, scale_factor=2.0, mode="nearest"))
+
+
+class AE(nn.Module):
+    """The plain autoencoder; `skips` and `temporal` turn it into SCAE and STAE."""
+
+    skips = False
+    temporal = False
+
+    def __init__(self, channels: tuple[int, int, int, int] = CHANNELS) -> None:
+        super().__init__()
+        c1, c2, c3, c4 = channels
+        self.channels = tuple(channels)
+        self.enc1 = SeparableConv(3, c1, stride=2)
+        self.enc2 = SeparableConv(c1, c2, stride=2)
+        self.enc3 = SeparableConv(c2 * (2 if self.temporal else 1), c3, stride=2)
+        self.enc4 = SeparableConv(c3, c4, stride=2)
+        self.dec1 = Up(c4, c3)
+        self.dec2 = Up(c3 * (2 if self.skips else 1), c2)
+        self.dec3 = Up(c2, c1)
+        self.dec4 = Up(c1 * (2 if self.skips else 1), c1)
+        self.head = nn.Conv2d(c1, 3, 1)
+        if self.temporal:
+            self.prev1 = SeparableConv(3, c1, stride=2)
+            self.prev2 = SeparableConv(c1, c2, stride=2)
+
+    def forward(self, x: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:
+        """x (B, 3, H, W) in [0, 1] -> restored (B, 3, H, W); STAE also takes the previous frame."""
+        if x.shape[-1] % 16 or x.shape[-2] % 16:
+            raise ValueError(f"image sides must be divisible by 16, got {tuple(x.shape[-2:])}")
+        if self.temporal and previous is None:
+            raise ValueError(f"{type(self).__name__} needs the previous frame")
+        if not self.temporal and previous is not None:
+            raise ValueError(f"{type(self).__name__} does not take a previous frame")
+        e1 = self.enc1(x)
+        e2 = self.enc2(e1)
+        if self.temporal:
+            e2 = torch.cat([e2, self.prev2(self.prev1(previous))], dim=1)
+        e3 = self.enc3(e2)
+        d = self.dec1(self.enc4(e3))
+        d = self.dec2(torch.cat([d, e3], dim=1) if self.skips else d)
+        d = self.dec3(d)
+        d = self.dec4(torch.cat([d, e1], dim=1) if self.skips else d)
+        return torch.sigmoid(self.head(d))
+
+
+class SCAE(AE):
+    """AE with the two concatenation skips."""
+
+    skips = True
+
+
+class STAE(SCAE):
+    """SCAE with a previous-frame stream joined before encoder layer 3."""
+
+    temporal = True
+
+
+MODELS: dict[str, type[AE]] = {"ae": AE, "scae": SCAE, "stae": STAE}
+
+
+def get_model(name: str, **config) -> AE:
+    """Build a model by name: ae, scae or stae."""
+    if name not in MODELS:
+        raise ValueError(f"unknown model {name!r}; valid: {', '.join(MODELS)}")
+    return MODELS[name](**config)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def multiply_adds(model: AE, width: int = 512, height: int = 256) -> int:
+    """Multiply-adds of one forward pass at width x height (torch's FLOP counter / 2)."""
+    from torch.utils.flop_counter import FlopCounterMode  # noqa: PLC0415
+
+    x = torch.zeros(1, 3, height, width)
+    was_training = model.training
+    model.eval()
+    with torch.no_grad(), FlopCounterMode(display=False) as counter:
+        model(x, x if model.temporal else None)
+    model.train(was_training)
+    return counter.get_total_flops() // 2

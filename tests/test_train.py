@@ -1,0 +1,195 @@
+"""Training: determinism across a resume, checkpoints, and bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from driveguard.cli import main
+from driveguard.data import RestorationFrames
+from driveguard.train import LAST, LOG, TrainConfig, train
+from simdata.dataset import DatasetInfo, EpisodeWriter, write_info
+
+
+def _synthetic(root: Path, splits: dict[str, list[str]], frames: int = 6) -> Path:
+    """A tiny dataset of moving gradients, 64x32, written with the dataset writer."""
+    for t, town in enumerate(t for towns in splits.values() for t in towns):
+        with EpisodeWriter(root / "episodes" / town / "ep000") as writer:
+            for i in range(frames):
+                y, x = np.mgrid[0:32, 0:64].astype(np.float32)
+                rgb = np.stack([(x + 3 * i) % 64 / 64, y / 32, np.full_like(x, 0.3 + 0.1 * t)], axis=2)
+                writer.add_frame(
+                    (rgb * 255).astype(np.uint8),
+                    np.full((32, 64), 7, np.uint8),
+                    np.full((32, 64), 10.0),
+                    {"sim_time_s": 0.1 * i},
+                )
+            split = next(s for s, towns in splits.items() if town in towns)
+            writer.finish({"town": town, "split": split})
+    write_info(
+        root,
+        DatasetInfo(
+            format_version=1,
+            generator_version="test",
+            config={},
+            classes=[],
+            camera={"width": 64, "height": 32},
+            fps=10.0,
+            splits=splits,
+        ),
+    )
+    return root
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return _synthetic(
+        tmp_path_factory.mktemp("ds"), {"train": ["town01"], "val": ["town02"], "test": ["town03"]}
+    )
+
+
+def _cfg(data, out, **kw):
+    return TrainConfig(
+        data=str(data),
+        out=str(out),
+        model=kw.pop("model", "stae"),
+        batch_size=2,
+        crop=(64, 32),
+        val_frames=2,
+        device="cpu",
+        **kw,
+    )
+
+
+def test_two_steps_then_resume_for_two_equals_four_steps(data, tmp_path):
+    train(_cfg(data, tmp_path / "a", max_steps=2), progress=False)
+    train(_cfg(data, tmp_path / "a", max_steps=4), resume=True, progress=False)
+    train(_cfg(data, tmp_path / "b", max_steps=4), progress=False)
+    a = torch.load(tmp_path / "a" / LAST, weights_only=False)
+    b = torch.load(tmp_path / "b" / LAST, weights_only=False)
+    assert a["step"] == b["step"] == 4
+    for key, value in b["model"].items():
+        assert torch.equal(a["model"][key], value), key
+    assert (tmp_path / "a" / LOG).read_text().count("\n") == 5  # header + 4 steps
+
+
+def test_checkpoints_hold_what_resuming_needs_and_metrics_per_level(data, tmp_path):
+    metrics = train(_cfg(data, tmp_path / "run", model="ae", max_steps=2), progress=False)
+    ckpt = torch.load(tmp_path / "run" / LAST, weights_only=False)
+    assert {"model", "optimizer", "model_name", "step", "config", "metrics", "best_val"} <= set(ckpt)
+    assert ckpt["model_name"] == "ae" and (tmp_path / "run" / "best.pt").is_file()
+    assert set(metrics) >= {"0", "1", "2", "3", "4", "mean_1_4"}
+    assert metrics["0"]["median_psnr"] > metrics["4"]["median_psnr"]
+
+
+def test_samples_are_seeded_and_pairs_come_from_one_episode(data):
+    a = RestorationFrames(data, "train", temporal=True, crop=(64, 32), augment=True, seed=3)
+    b = RestorationFrames(data, "train", temporal=True, crop=(64, 32), augment=True, seed=3)
+    assert len(a) == 5  # frames 1..5 of one 6-frame episode
+    sa, sb = a[2], b[2]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert set(sa) == {"clean", "degraded", "previous", "level"} and sa["clean"].shape == (3, 32, 64)
+    a.set_epoch(1)
+    assert not torch.equal(a[2]["degraded"], sb["degraded"])
+
+
+def test_bad_input_is_named(data, tmp_path, capsys):
+    cases = [
+        (["--data", str(tmp_path / "nowhere")], "is not a dataset"),
+        (["--data", str(data), "--model", "unet"], "unknown model 'unet'"),
+        (["--data", str(data), "--loss", "l1"], "unknown loss 'l1'"),
+        (["--data", str(data), "--crop", "128x64"], "crop 128x64 is larger than the frames (64x32)"),
+    ]
+    for args, message in cases:
+        assert main(["train", *args, "--out", str(tmp_path / "r"), "-q", "--max-steps", "1"]) == 2
+        assert message in capsys.readouterr().err
+    no_val = _synthetic(tmp_path / "noval", {"train": ["town01"], "val": [], "test": ["town02"]})
+    assert main(["train", "--data", str(no_val), "--out", str(tmp_path / "r2"), "--crop", "64x32", "-q"]) == 2
+    assert "split 'val'" in capsys.readouterr().err
+
+
+def test_resuming_with_another_model_is_refused(data, tmp_path, capsys):
+    train(_cfg(data, tmp_path / "run", model="ae", max_steps=1), progress=False)
+    args = ["train", "--data", str(data), "--out", str(tmp_path / "run"), "--crop", "64x32", "-q"]
+    assert main([*args, "--model", "scae", "--resume"]) == 2
+    assert "holds a ae model, but this run asks for scae" in capsys.readouterr().err
+    assert main([*args, "--model", "ae"]) == 2
+    assert "pass --resume" in capsys.readouterr().err
+
+
+def test_two_processes_under_torchrun_train_on_cpu(data, tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "ddp"
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node",
+        "2",
+        "--master_port",
+        "29533",
+        "-m",
+        "driveguard.cli",
+        "train",
+        "--data",
+        str(data),
+        "--out",
+        str(out),
+        "--model",
+        "scae",
+        "--crop",
+        "64x32",
+        "--batch-size",
+        "4",
+        "--max-steps",
+        "2",
+        "--val-frames",
+        "1",
+        "--device",
+        "cpu",
+        "-q",
+    ]
+    proc = subprocess.run(
+        cmd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    ckpt = torch.load(out / LAST, weights_only=False)
+    assert ckpt["step"] == 2 and ckpt["model_name"] == "scae"
+
+
+def _cityscapes(root: Path) -> Path:
+    """A tiny folder in Cityscapes' sequence layout: one city, one 3-frame snippet."""
+    import cv2
+
+    folder = root / "leftImg8bit_sequence" / "train" / "aachen"
+    folder.mkdir(parents=True)
+    for frame in (19, 20, 21):
+        img = np.full((64, 128, 3), 40 * (frame - 18), np.uint8)
+        cv2.imwrite(str(folder / f"aachen_000000_{frame:06d}_leftImg8bit.png"), img)
+    return root
+
+
+def test_cityscapes_frames_give_previous_frames_and_join_training(data, tmp_path):
+    from driveguard.data import CityscapesFrames
+
+    city = CityscapesFrames(_cityscapes(tmp_path / "cs"), "train", temporal=True, size=(64, 32))
+    assert len(city) == 3
+    assert city.previous_path(1).name == "aachen_000000_000019_leftImg8bit.png"
+    assert city.previous_path(0) == city.paths[0]  # the snippet's first frame has none before it
+    sample = city[1]
+    assert sample["clean"].shape == (3, 32, 64) and "previous" in sample
+    with pytest.raises(FileNotFoundError, match="leftImg8bit_sequence/val"):
+        CityscapesFrames(tmp_path / "cs", "val")
+    metrics = train(
+        _cfg(data, tmp_path / "run", max_steps=2, cityscapes=str(tmp_path / "cs")), progress=False
+    )
+    assert "mean_1_4" in metrics
