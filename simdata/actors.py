@@ -58,10 +58,9 @@ CLOTHES = np.array(
         [0.50, 0.50, 0.55],
     ]
 )
-SKINS = np.array([[0.93, 0.76, 0.62], [0.76, 0.57, 0.42], [0.55, 0.38, 0.26], [0.35, 0.24, 0.17]])
 
 
-def _stable_hash(text: str) -> int:
+def stable_hash(text: str) -> int:
     """A hash that is the same in every process (Python's hash() is salted)."""
     h = 2166136261
     for ch in text.encode():
@@ -69,18 +68,14 @@ def _stable_hash(text: str) -> int:
     return h
 
 
-def paint_of(vehicle_id: str) -> tuple[float, float, float]:
-    """The body colour of a vehicle: fixed by its id, so it is kept across frames."""
-    return tuple(float(c) for c in PAINTS[_stable_hash(vehicle_id) % len(PAINTS)])
+def paint_index(vehicle_id: str) -> int:
+    """Which of PAINTS a vehicle wears: fixed by its id, so it is kept across frames."""
+    return stable_hash(vehicle_id) % len(PAINTS)
 
 
-def clothes_of(person_id: str) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-    """(shirt, trousers, skin) colours of a person, fixed by its id."""
-    h = _stable_hash(person_id)
-    shirt = CLOTHES[h % len(CLOTHES)]
-    trousers = CLOTHES[(h // 7) % len(CLOTHES)] * 0.6
-    skin = SKINS[(h // 61) % len(SKINS)]
-    return tuple(map(float, shirt)), tuple(map(float, trousers)), tuple(map(float, skin))
+def clothes_index(person_id: str) -> int:
+    """Which of CLOTHES a person wears, fixed by its id."""
+    return stable_hash(person_id) % len(CLOTHES)
 
 
 def _wheel(mesh: MeshData, x: float, y: float, z: float, radius: float, width: float) -> None:

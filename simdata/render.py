@@ -45,7 +45,6 @@ HEADLIGHT_INTENSITY = 45.0
 VEHICLE_RANGE_M = 150.0
 PERSON_RANGE_M = 80.0
 HEAD_RANGE_M = 90.0
-N_CLOTHES = 8
 _PYRENDER = None
 
 
@@ -298,7 +297,7 @@ class Renderer:
         self._vehicle_groups: dict[tuple, _Instanced] = {}
         self._lit_groups: dict[tuple, _Instanced] = {}
         self._texture, self._glow = texture, glow
-        self._person_groups = [self._person_group(g) for g in range(N_CLOTHES)]
+        self._person_groups = [self._person_group(g) for g in range(len(actors.CLOTHES))]
         self._lamp_groups = {c: self._lamp_group(c) for c in ("r", "y", "g")}
         self._camera_node = self.scene.add(
             pr.PerspectiveCamera(
@@ -592,7 +591,7 @@ class Renderer:
             kind = v.type if v.type in ("passenger", "van", "bus", "truck") else "passenger"
             shape = (kind, round(v.length_m, 1), round(v.width_m, 1), round(v.height_m, 1))
             pose = actors.pose_matrix(*v.center, v.yaw_rad)
-            paint = actors._stable_hash(v.id) % len(actors.PAINTS)
+            paint = actors.paint_index(v.id)
             self._vehicle_group((shape, paint)).poses.append(pose)
             if light.night > 0.25:
                 self._lit_group(shape, "headlight_lit").poses.append(pose)
@@ -600,7 +599,7 @@ class Renderer:
                 self._lit_group(shape, "taillight_lit").poses.append(pose)
         for p in snapshot.persons:
             if self._near(eye, fwd, p.position, PERSON_RANGE_M) is not None:
-                g = actors._stable_hash(p.id) % N_CLOTHES
+                g = actors.clothes_index(p.id)
                 self._person_groups[g].poses.append(
                     actors.pose_matrix(p.position[0], p.position[1], 0.0, p.yaw_rad)
                 )
