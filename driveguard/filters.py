@@ -1,0 +1,94 @@
+"""The classic baselines: median, bilateral and non-local-means filtering (OpenCV), and a
+multi-frame non-local means that also draws on the previous frame (the classical STAE)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+def _u8(image: np.ndarray) -> np.ndarray:
+    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def _f32(image: np.ndarray) -> np.ndarray:
+    return image.astype(np.float32) / np.float32(255.0)
+
+
+@dataclass(frozen=True)
+class Median:
+    ksize: int = 3
+
+    def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        return _f32(cv2.medianBlur(_u8(image), self.ksize))
+
+
+@dataclass(frozen=True)
+class Bilateral:
+    diameter: int = 9
+    sigma_color: float = 75.0
+    sigma_space: float = 75.0
+
+    def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        return _f32(cv2.bilateralFilter(_u8(image), self.diameter, self.sigma_color, self.sigma_space))
+
+
+@dataclass(frozen=True)
+class NLM:
+    h: float = 10.0
+    template: int = 7
+    search: int = 21
+
+    def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        return _f32(
+            cv2.fastNlMeansDenoisingColored(_u8(image), None, self.h, self.h, self.template, self.search)
+        )
+
+
+@dataclass(frozen=True)
+class MultiFrameNLM:
+    """Non-local means over (previous, current): patches are also searched in the previous frame."""
+
+    h: float = 10.0
+    template: int = 7
+    search: int = 21
+
+    def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        if previous is None:
+            raise ValueError("multi-frame NLM needs the previous frame")
+        frames = [_u8(previous), _u8(image)]
+        out = cv2.fastNlMeansDenoisingColoredMulti(
+            frames, 1, 1, None, self.h, self.h, self.template, self.search
+        )
+        return _f32(out)
+
+
+FILTERS = {"median": Median, "bilateral": Bilateral, "nlm": NLM, "nlm-multi": MultiFrameNLM}
+# parameter grids searched on the val town (never the test town) by `choose_parameters`
+GRIDS = {
+    "median": [{"ksize": k} for k in (3, 5)],
+    "bilateral": [{"diameter": d, "sigma_color": s, "sigma_space": s} for d in (5, 9) for s in (50.0, 100.0)],
+    "nlm": [{"h": h} for h in (7.0, 12.0, 20.0)],
+    "nlm-multi": [{"h": h} for h in (7.0, 12.0, 20.0)],
+}
+
+
+def get_filter(name: str, **params):
+    if name not in FILTERS:
+        raise ValueError(f"unknown filter {name!r}; valid: {', '.join(FILTERS)}")
+    return FILTERS[name](**params)
+
+
+def choose_parameters(name: str, samples: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]) -> dict:
+    """The grid entry with the lowest mean MSE on (degraded, clean, previous degraded) val samples."""
+    if name not in GRIDS:
+        raise ValueError(f"unknown filter {name!r}; valid: {', '.join(GRIDS)}")
+    best, best_mse = None, np.inf
+    for params in GRIDS[name]:
+        f = get_filter(name, **params)
+        mse = float(np.mean([np.mean((f(d, p) - c) ** 2) for d, c, p in samples]))
+        if mse < best_mse:
+            best, best_mse = params, mse
+    return best

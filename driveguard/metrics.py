@@ -1,0 +1,69 @@
+"""Image and segmentation metrics: MSE, PSNR and SSIM per frame; pixel accuracy and IoU from one confusion matrix."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from driveguard.losses import psnr, ssim
+from simdata import classes
+
+IGNORE = classes.ID["Unlabeled"]
+
+
+def image_metrics(restored: np.ndarray, clean: np.ndarray) -> dict[str, float]:
+    """MSE, PSNR and SSIM of two (H, W, 3) float images in [0, 1] (the loss's SSIM settings)."""
+    if restored.shape != clean.shape:
+        raise ValueError(f"shapes differ: {restored.shape} vs {clean.shape}")
+    mse = float(np.mean((restored.astype(np.float64) - clean) ** 2))
+    to_t = lambda a: torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1), dtype=np.float32))[None]  # noqa: E731
+    return {"mse": mse, "psnr": psnr(mse), "ssim": float(ssim(to_t(restored), to_t(clean)))}
+
+
+@dataclass
+class Confusion:
+    """One confusion matrix accumulated over a whole split (the Cityscapes convention).
+
+    Unlabeled pixels are ignored; the mean IoU is over the classes present in the ground truth.
+    """
+
+    n_classes: int = classes.N_CLASSES
+    matrix: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.matrix is None:
+            self.matrix = np.zeros((self.n_classes, self.n_classes), np.int64)
+
+    def add(self, truth: np.ndarray, predicted: np.ndarray) -> None:
+        """Count one frame: (H, W) integer class ids each."""
+        if truth.shape != predicted.shape:
+            raise ValueError(f"shapes differ: {truth.shape} vs {predicted.shape}")
+        keep = truth != IGNORE
+        t, p = truth[keep].astype(np.int64), predicted[keep].astype(np.int64)
+        if t.size and (t.max() >= self.n_classes or p.max() >= self.n_classes):
+            raise ValueError(f"class ids must be below {self.n_classes}")
+        self.matrix += np.bincount(t * self.n_classes + p, minlength=self.n_classes**2).reshape(
+            self.n_classes, self.n_classes
+        )
+
+    def pixel_accuracy(self) -> float:
+        total = self.matrix.sum()
+        return float(np.trace(self.matrix) / total) if total else float("nan")
+
+    def iou(self) -> dict[int, float]:
+        """IoU of every class present in the ground truth."""
+        tp = np.diag(self.matrix).astype(np.float64)
+        truth = self.matrix.sum(axis=1)
+        union = truth + self.matrix.sum(axis=0) - tp
+        return {c: float(tp[c] / union[c]) for c in range(self.n_classes) if truth[c] > 0}
+
+    def mean_iou(self) -> float:
+        values = list(self.iou().values())
+        return float(np.mean(values)) if values else float("nan")
+
+
+def relative_drop(value: float, clean: float) -> float:
+    """How far below the clean figure `value` is, as a fraction of it (0.05 = 5% worse)."""
+    return (clean - value) / clean if clean else float("nan")

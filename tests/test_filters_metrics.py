@@ -1,0 +1,58 @@
+"""Filter baselines and metrics: they restore, they are chosen on val, and the counts are right."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from driveguard.degrade import Attack
+from driveguard.filters import FILTERS, choose_parameters, get_filter
+from driveguard.metrics import Confusion, image_metrics, relative_drop
+
+
+@pytest.fixture(scope="module")
+def frames():
+    y, x = np.mgrid[0:32, 0:64].astype(np.float32)
+    clean = np.stack([x / 64, y / 32, np.full_like(x, 0.5)], axis=2).astype(np.float32)
+    rng = np.random.default_rng(0)
+    noisy = Attack(level=2, noise="gaussian", artifact=None).apply(clean, rng)
+    previous = Attack(level=2, noise="gaussian", artifact=None).apply(clean, rng)
+    return clean, noisy, previous
+
+
+@pytest.mark.parametrize("name", FILTERS)
+def test_every_filter_lowers_gaussian_noise(frames, name):
+    clean, noisy, previous = frames
+    out = get_filter(name)(noisy, previous)
+    assert out.shape == clean.shape and out.dtype == np.float32
+    assert image_metrics(out, clean)["mse"] < image_metrics(noisy, clean)["mse"]
+
+
+def test_parameters_are_chosen_by_val_mse(frames):
+    clean, noisy, previous = frames
+    params = choose_parameters("median", [(noisy, clean, previous)])
+    assert params in ({"ksize": 3}, {"ksize": 5})
+    with pytest.raises(ValueError, match="unknown filter 'gauss'"):
+        choose_parameters("gauss", [])
+
+
+def test_image_metrics_of_identical_frames(frames):
+    clean, _, _ = frames
+    m = image_metrics(clean, clean)
+    assert m["mse"] == 0 and m["psnr"] == float("inf") and m["ssim"] == pytest.approx(1.0, abs=1e-5)
+
+
+def test_confusion_matrix_accuracy_and_iou():
+    truth = np.array([[7, 7, 8, 0], [7, 10, 10, 0]])
+    pred = np.array([[7, 8, 8, 5], [7, 10, 7, 9]])
+    c = Confusion()
+    c.add(truth, pred)
+    assert c.matrix.sum() == 6  # the two unlabeled pixels are ignored
+    assert c.pixel_accuracy() == pytest.approx(4 / 6)
+    iou = c.iou()
+    assert set(iou) == {7, 8, 10}  # classes absent from the truth are left out of the mean
+    assert (
+        iou[7] == pytest.approx(2 / 4) and iou[8] == pytest.approx(1 / 2) and iou[10] == pytest.approx(1 / 2)
+    )
+    assert c.mean_iou() == pytest.approx((0.5 + 0.5 + 0.5) / 3)
+    assert relative_drop(0.9, 1.0) == pytest.approx(0.1)
