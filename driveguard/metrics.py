@@ -1,4 +1,4 @@
-"""Image and segmentation metrics: MSE, PSNR and SSIM per frame; pixel accuracy and IoU from one confusion matrix."""
+"""Image metrics (MSE, PSNR, SSIM per frame) and segmentation metrics from one confusion matrix."""
 
 from __future__ import annotations
 
@@ -18,8 +18,11 @@ def image_metrics(restored: np.ndarray, clean: np.ndarray) -> dict[str, float]:
     if restored.shape != clean.shape:
         raise ValueError(f"shapes differ: {restored.shape} vs {clean.shape}")
     mse = float(np.mean((restored.astype(np.float64) - clean) ** 2))
-    to_t = lambda a: torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1), dtype=np.float32))[None]  # noqa: E731
-    return {"mse": mse, "psnr": psnr(mse), "ssim": float(ssim(to_t(restored), to_t(clean)))}
+    return {"mse": mse, "psnr": psnr(mse), "ssim": float(ssim(_tensor(restored), _tensor(clean)))}
+
+
+def _tensor(image: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1), dtype=np.float32))[None]
 
 
 @dataclass
