@@ -8,25 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from simdata import __version__
-
-
-def _size(text: str) -> tuple[int, int]:
-    from simdata.camera import parse_size  # noqa: PLC0415
-
-    try:
-        return parse_size(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+from simdata.cli import positive_int, size_arg
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -87,13 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--model", default="stae", help="ae, scae or stae (default stae)")
     p.add_argument("--loss", default="ssim-mse", help="mse, ssim or ssim-mse (default ssim-mse)")
-    p.add_argument("--epochs", type=_positive, default=10, help="default 10; the paper trained 200")
+    p.add_argument("--epochs", type=positive_int, default=10, help="default 10; the paper trained 200")
     p.add_argument("--max-steps", type=int, default=0, metavar="N", help="stop after N steps (0: all epochs)")
-    p.add_argument("--batch-size", type=_positive, default=8)
-    p.add_argument("--crop", type=_size, default=(256, 128), metavar="WxH")
+    p.add_argument("--batch-size", type=positive_int, default=8)
+    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH")
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--val-frames", type=_positive, default=24, metavar="N", help="val frames per level")
+    p.add_argument("--val-frames", type=positive_int, default=24, metavar="N", help="val frames per level")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     p.add_argument(
         "--cityscapes", metavar="DIR", help="also train on a Cityscapes folder (leftImg8bit[_sequence])"
@@ -102,10 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_train)
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")
-    p.add_argument("--size", type=_size, default=(512, 256), metavar="WxH")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("bench", help="restoration frames/s for every model and the filters")
-    p.add_argument("--size", type=_size, default=(512, 256), metavar="WxH")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
     p.set_defaults(func=_cmd_bench)
     return parser
 
