@@ -16,7 +16,7 @@ def test_forward_and_backward_without_nan(name, size):
     model = get_model(name)
     x = torch.rand(2, 3, *size)
     y = model(x, torch.rand(2, 3, *size) if model.temporal else None)
-    assert y.shape == x.shape and 0 <= float(y.min()) and float(y.max()) <= 1
+    assert y.shape == x.shape and 0 <= y.min().item() and y.max().item() <= 1
     loss = ssim_mse_loss(y, torch.rand_like(x))
     loss.backward()
     grads = [p.grad for p in model.parameters()]
