@@ -40,6 +40,32 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_seg(args: argparse.Namespace) -> int:
+    from driveguard.segment import SegConfig, train_seg  # noqa: PLC0415
+
+    cfg = SegConfig(
+        data=args.data,
+        out=args.out,
+        epochs=args.epochs,
+        max_steps=args.max_steps,
+        batch_size=args.batch_size,
+        crop=args.crop,
+        seed=args.seed,
+        device=args.device,
+    )
+    metrics = train_seg(cfg, resume=args.resume, progress=not args.quiet)
+    print(
+        json.dumps(
+            {
+                "val_miou": round(metrics["miou"], 4),
+                "val_pixel_accuracy": round(metrics["pixel_accuracy"], 4),
+                "images_per_s": round(metrics["images_per_s"], 1),
+            }
+        )
+    )
+    return 0
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     from driveguard.models import MODELS, count_parameters, get_model, multiply_adds  # noqa: PLC0415
 
@@ -83,6 +109,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_train)
+    p = sub.add_parser("train-seg", help="train the segmentation model on clean train frames")
+    p.add_argument("--data", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="RUN_DIR")
+    p.add_argument("--epochs", type=positive_int, default=8)
+    p.add_argument("--max-steps", type=int, default=0, metavar="N")
+    p.add_argument("--batch-size", type=positive_int, default=8)
+    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto")
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_train_seg)
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
     p.set_defaults(func=_cmd_info)

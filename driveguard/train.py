@@ -278,6 +278,11 @@ def _tensorboard(out: Path):
 
 def _log(path: Path, row: dict[str, Any]) -> None:
     fields = ["step", "epoch", "loss"] + [f"val{lv}_{m}" for lv in range(5) for m in ("mse", "psnr", "ssim")]
+    _log_row(path, row, fields)
+
+
+def _log_row(path: Path, row: dict[str, Any], fields: list[str]) -> None:
+    """Append one row to a CSV log (header first when the file is new)."""
     new = not path.exists()
     with path.open("a", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=fields)

@@ -1,0 +1,271 @@
+"""The segmentation model in the role of the paper's DeepLabv3, and its training on clean frames.
+
+torchvision's DeepLabv3 does not import beside the CPU torch wheel this project pins, and
+the evaluation must train from scratch on 2 CPU cores, so this is a small DeepLabv3 of our
+own: a depthwise-separable backbone to 1/8 resolution with dilated convolutions, an atrous
+spatial pyramid pooling head (rates 2, 4, 6 and image pooling), and bilinear upsampling.
+It is trained on clean train-town frames only, with no downloaded weights.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+from torch.utils.data import Dataset as TorchDataset
+from tqdm import tqdm
+
+from driveguard.metrics import IGNORE, Confusion
+from driveguard.train import _log_row, _save, pick_device
+from simdata import classes
+from simdata.dataset import SPLITS, Dataset
+
+LAST, BEST, LOG = "last.pt", "best.pt", "log.csv"
+
+
+class SepConv(nn.Module):
+    """Depthwise 3x3 (stride, dilation), pointwise 1x1, BatchNorm, ReLU."""
+
+    def __init__(self, in_chs: int, out_chs: int, stride: int = 1, dilation: int = 1) -> None:
+        super().__init__()
+        self.depthwise = nn.Conv2d(
+            in_chs, in_chs, 3, stride=stride, padding=dilation, dilation=dilation, groups=in_chs, bias=False
+        )
+        self.pointwise = nn.Conv2d(in_chs, out_chs, 1, bias=False)
+        self.norm = nn.BatchNorm2d(out_chs)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.relu(self.norm(self.pointwise(self.depthwise(x))), inplace=True)
+
+
+class ASPP(nn.Module):
+    """Atrous spatial pyramid pooling: a 1x1 branch, dilated branches and image pooling."""
+
+    def __init__(self, in_chs: int, out_chs: int, rates: tuple[int, ...] = (2, 4, 6)) -> None:
+        super().__init__()
+        self.branches = nn.ModuleList(
+            [nn.Sequential(nn.Conv2d(in_chs, out_chs, 1, bias=False), nn.BatchNorm2d(out_chs), nn.ReLU(True))]
+            + [SepConv(in_chs, out_chs, dilation=r) for r in rates]
+        )
+        self.pool = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Conv2d(in_chs, out_chs, 1), nn.ReLU(True))
+        self.project = nn.Sequential(
+            nn.Conv2d(out_chs * (len(rates) + 2), out_chs, 1, bias=False),
+            nn.BatchNorm2d(out_chs),
+            nn.ReLU(True),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        pooled = F.interpolate(self.pool(x), size=x.shape[-2:], mode="nearest")
+        return self.project(torch.cat([b(x) for b in self.branches] + [pooled], dim=1))
+
+
+class SegNet(nn.Module):
+    """(B, 3, H, W) in [0, 1] -> (B, n_classes, H, W) logits."""
+
+    def __init__(self, n_classes: int = classes.N_CLASSES, width: int = 96) -> None:
+        super().__init__()
+        self.backbone = nn.Sequential(
+            nn.Conv2d(3, 32, 3, stride=2, padding=1, bias=False),
+            nn.BatchNorm2d(32),
+            nn.ReLU(True),
+            SepConv(32, 64, stride=2),
+            SepConv(64, width, stride=2),
+            SepConv(width, width, dilation=2),
+            SepConv(width, width, dilation=4),
+        )
+        self.head = ASPP(width, width)
+        self.classifier = nn.Conv2d(width, n_classes, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        logits = self.classifier(self.head(self.backbone(x)))
+        return F.interpolate(logits, size=x.shape[-2:], mode="bilinear", align_corners=False)
+
+
+class SegFrames(TorchDataset):
+    """Clean (rgb, labels) frames of one split; training crops with a seeded flip."""
+
+    def __init__(
+        self,
+        root,
+        split: str,
+        *,
+        crop: tuple[int, int] | None = None,
+        augment: bool = False,
+        seed: int = 0,
+        stride: int = 1,
+    ) -> None:
+        if split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}; use one of {SPLITS}")
+        self.dataset = Dataset(root)
+        episodes = self.dataset.episodes(split)
+        if not episodes:
+            raise ValueError(f"split {split!r} of {root} has no episodes")
+        w, h = self.dataset.info.camera["width"], self.dataset.info.camera["height"]
+        if crop is not None and (crop[0] > w or crop[1] > h):
+            raise ValueError(f"crop {crop[0]}x{crop[1]} is larger than the frames ({w}x{h})")
+        self.items = [(e, i) for e in episodes for i in range(e.n_frames)][::stride]
+        self.size, self.crop, self.augment, self.seed, self.epoch = (w, h), crop, augment, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        episode, i = self.items[index]
+        frame = self.dataset.load_frame(episode, i)
+        rgb, labels = frame["rgb"], frame["labels"]
+        if self.crop is not None:
+            rng = np.random.default_rng([self.seed, self.epoch, index])
+            cw, ch = self.crop
+            x0 = int(rng.integers(self.size[0] - cw + 1)) if self.augment else (self.size[0] - cw) // 2
+            y0 = int(rng.integers(self.size[1] - ch + 1)) if self.augment else (self.size[1] - ch) // 2
+            rgb, labels = rgb[y0 : y0 + ch, x0 : x0 + cw], labels[y0 : y0 + ch, x0 : x0 + cw]
+            if self.augment and rng.random() < 0.5:
+                rgb, labels = rgb[:, ::-1], labels[:, ::-1]
+        x = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float() / 255.0
+        return {"rgb": x, "labels": torch.from_numpy(np.ascontiguousarray(labels)).long()}
+
+
+@dataclass(frozen=True)
+class SegConfig:
+    """A segmentation training run. Saved in every checkpoint."""
+
+    data: str
+    out: str
+    epochs: int = 8
+    max_steps: int = 0
+    batch_size: int = 8
+    crop: tuple[int, int] = (256, 128)
+    lr: float = 1e-3
+    seed: int = 0
+    val_frames: int = 48
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "val_frames"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+
+@torch.no_grad()
+def predict(model: SegNet, rgb: np.ndarray, device: torch.device) -> np.ndarray:
+    """(H, W, 3) uint8 or float [0, 1] -> (H, W) uint8 class ids."""
+    x = rgb.astype(np.float32) / (255.0 if rgb.dtype == np.uint8 else 1.0)
+    logits = model(torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))[None].to(device))
+    return logits.argmax(dim=1)[0].cpu().numpy().astype(np.uint8)
+
+
+def evaluate_seg(model: SegNet, root: str, split: str, frames: int, device: torch.device) -> dict[str, Any]:
+    model.eval()
+    data = SegFrames(root, split)
+    data = SegFrames(root, split, stride=max(1, len(data) // frames))
+    confusion = Confusion()
+    for index in range(min(frames, len(data))):
+        episode, i = data.items[index]
+        frame = data.dataset.load_frame(episode, i)
+        confusion.add(frame["labels"], predict(model, frame["rgb"], device))
+    model.train()
+    return {
+        "pixel_accuracy": confusion.pixel_accuracy(),
+        "miou": confusion.mean_iou(),
+        "iou": {classes.CLASSES[c].name: v for c, v in confusion.iou().items()},
+    }
+
+
+def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Train the segmentation model on clean train frames; returns the last val metrics."""
+    out, device = Path(cfg.out), pick_device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    data = SegFrames(cfg.data, "train", crop=cfg.crop, augment=True, seed=cfg.seed)
+    SegFrames(cfg.data, "val")  # fail now if there is no val split
+    model = SegNet().to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    step, best, metrics = 0, -math.inf, {}
+    if resume:
+        ckpt = (
+            torch.load(out / LAST, map_location=device, weights_only=False)
+            if (out / LAST).is_file()
+            else None
+        )
+        if ckpt is None:
+            raise FileNotFoundError(f"nothing to resume: {out / LAST} does not exist")
+        if ckpt.get("model_name") != "segnet":
+            raise ValueError(f"{out / LAST} is not a segmentation checkpoint; choose another --out")
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        step, best, metrics = ckpt["step"], ckpt["best_val"], ckpt["metrics"]
+    elif (out / LAST).exists():
+        raise FileExistsError(
+            f"{out} already holds a run; pass --resume to continue it, or choose another --out"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    steps_per_epoch = max(1, len(data) // cfg.batch_size)
+    total = (
+        cfg.epochs * steps_per_epoch
+        if not cfg.max_steps
+        else min(cfg.max_steps, cfg.epochs * steps_per_epoch)
+    )
+    bar = tqdm(total=total, initial=step, desc="segnet", unit="step", disable=not progress)
+    started, images = time.perf_counter(), 0
+    model.train()
+    while step < total:
+        epoch = step // steps_per_epoch
+        data.set_epoch(epoch)
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(data))
+        k = step % steps_per_epoch
+        samples = [data[int(i)] for i in order[k * cfg.batch_size : (k + 1) * cfg.batch_size]]
+        x = torch.stack([s["rgb"] for s in samples]).to(device)
+        y = torch.stack([s["labels"] for s in samples]).to(device)
+        loss = F.cross_entropy(model(x), y, ignore_index=IGNORE)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        step += 1
+        images += len(samples)
+        bar.update(1)
+        bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{images / (time.perf_counter() - started):.1f}")
+        row: dict[str, Any] = {"step": step, "epoch": epoch, "loss": loss.item()}
+        if step % steps_per_epoch == 0 or step == total:
+            metrics = evaluate_seg(model, cfg.data, "val", cfg.val_frames, device)
+            row.update({"val_miou": metrics["miou"], "val_pixel_accuracy": metrics["pixel_accuracy"]})
+            state = {
+                "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "model_name": "segnet",
+                "step": step,
+                "epoch": epoch,
+                "best_val": max(best, metrics["miou"]),
+                "config": asdict(cfg),
+                "metrics": metrics,
+            }
+            _save(state, out / LAST)
+            if metrics["miou"] > best:
+                best = metrics["miou"]
+                _save(state, out / BEST)
+        _log_row(out / LOG, row, ["step", "epoch", "loss", "val_miou", "val_pixel_accuracy"])
+    bar.close()
+    metrics["images_per_s"] = images / max(time.perf_counter() - started, 1e-9)
+    return metrics
+
+
+def load_segnet(run: str | Path, device: torch.device) -> SegNet:
+    path = Path(run) / BEST if (Path(run) / BEST).is_file() else Path(run) / LAST
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{run} holds no segmentation checkpoint; train one with `driveguard train-seg`"
+        )
+    ckpt = torch.load(path, map_location=device, weights_only=False)
+    if ckpt.get("model_name") != "segnet":
+        raise ValueError(f"{path} is a {ckpt.get('model_name')} checkpoint, not a segmentation model")
+    model = SegNet().to(device)
+    model.load_state_dict(ckpt["model"])
+    return model.eval()

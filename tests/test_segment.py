@@ -1,0 +1,57 @@
+"""The segmentation model: shapes, learning a tiny dataset, checkpoints and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from driveguard.cli import main
+from driveguard.segment import SegConfig, SegNet, load_segnet, predict, train_seg
+from simdata import classes
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    from test_train import _synthetic
+
+    return _synthetic(
+        tmp_path_factory.mktemp("ds"), {"train": ["town01"], "val": ["town02"], "test": ["town03"]}
+    )
+
+
+def test_logits_have_one_channel_per_class_at_full_resolution():
+    model = SegNet().eval()
+    out = model(torch.rand(2, 3, 32, 64))
+    assert out.shape == (2, classes.N_CLASSES, 32, 64) and torch.isfinite(out).all()
+
+
+def test_training_learns_the_tiny_dataset_and_checkpoints(data, tmp_path):
+    metrics = train_seg(
+        SegConfig(
+            data=str(data),
+            out=str(tmp_path / "seg"),
+            max_steps=30,
+            batch_size=2,
+            crop=(64, 32),
+            lr=5e-3,
+            val_frames=3,
+            device="cpu",
+        ),
+        progress=False,
+    )
+    assert metrics["pixel_accuracy"] > 0.9  # every pixel is Road in the synthetic frames
+    model = load_segnet(tmp_path / "seg", torch.device("cpu"))
+    labels = predict(model, np.zeros((32, 64, 3), np.uint8), torch.device("cpu"))
+    assert labels.shape == (32, 64) and labels.dtype == np.uint8
+
+
+def test_bad_input_is_named(data, tmp_path, capsys):
+    assert main(["train-seg", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "s"), "-q"]) == 2
+    assert "is not a dataset" in capsys.readouterr().err
+    assert (
+        main(["train-seg", "--data", str(data), "--out", str(tmp_path / "s"), "--crop", "128x64", "-q"]) == 2
+    )
+    assert "larger than the frames" in capsys.readouterr().err
+    with pytest.raises(FileNotFoundError, match="no segmentation checkpoint"):
+        load_segnet(tmp_path / "empty", torch.device("cpu"))
