@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from simdata import __version__
 from simdata.cli import positive_int, size_arg
@@ -66,6 +67,14 @@ def _cmd_train_seg(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from driveguard.evaluate import evaluate  # noqa: PLC0415
+
+    evaluate(args.data, args.runs, args.seg, args.out, frames=args.frames, device=args.device)
+    print((Path(args.out) / "table.md").read_text(encoding="utf-8").split("\n## ")[0])
+    return 0
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     from driveguard.models import MODELS, count_parameters, get_model, multiply_adds  # noqa: PLC0415
 
@@ -121,6 +130,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_train_seg)
+    p = sub.add_parser("eval", help="every method on the test town at levels 0-4: table.md, JSON, CSV, grid")
+    p.add_argument("--data", required=True, metavar="DIR")
+    p.add_argument("--runs", nargs="*", default=[], metavar="RUN_DIR", help="trained restorers to compare")
+    p.add_argument("--seg", required=True, metavar="SEG_RUN", help="a `driveguard train-seg` run")
+    p.add_argument("--out", required=True, metavar="RESULTS_DIR")
+    p.add_argument("--frames", type=positive_int, default=40, help="test frames per level (default 40)")
+    p.add_argument("--device", default="auto")
+    p.set_defaults(func=_cmd_eval)
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
     p.set_defaults(func=_cmd_info)

@@ -1,0 +1,182 @@
+"""`driveguard eval`: every method on the test town at levels 0-4, in the paper's Table 2 layout.
+
+Methods: the attacked frame as it is (unguarded), the classic filters (parameters chosen
+on the val town), and every trained restorer given. For each, per level: MSE, PSNR and
+SSIM per frame, averaged; and the segmentation model's pixel accuracy and mean IoU from one
+confusion matrix over all the level's frames.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from driveguard.data import RestorationFrames
+from driveguard.filters import FILTERS, choose_parameters, get_filter
+from driveguard.metrics import Confusion, image_metrics, relative_drop
+from driveguard.models import get_model
+from driveguard.segment import load_segnet, predict
+from driveguard.train import BEST, LAST, pick_device
+from simdata.classes import colorize
+
+LEVELS = (0, 1, 2, 3, 4)
+METRICS = ("mse", "psnr", "ssim", "pixel_accuracy", "miou")
+LOSS_NAMES = {"mse": "MSE", "ssim": "SSIM", "ssim-mse": "SSIM-MSE"}
+
+
+def _load_restorer(run: Path, device: torch.device):
+    path = run / BEST if (run / BEST).is_file() else run / LAST
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{run} holds no checkpoint (best.pt or last.pt); train it with `driveguard train`"
+        )
+    ckpt = torch.load(path, map_location=device, weights_only=False)
+    if ckpt.get("model_name") not in ("ae", "scae", "stae"):
+        raise ValueError(f"{path} is not a restorer checkpoint (model {ckpt.get('model_name')!r})")
+    model = get_model(ckpt["model_name"]).to(device)
+    model.load_state_dict(ckpt["model"])
+    name = f"{ckpt['model_name'].upper()}({LOSS_NAMES.get(ckpt['config']['loss'], ckpt['config']['loss'])})"
+    return name, model.eval()
+
+
+def _image(t: torch.Tensor) -> np.ndarray:
+    return t.numpy().transpose(1, 2, 0)
+
+
+def evaluate(
+    data: str,
+    runs: list[str],
+    seg_run: str,
+    out: str,
+    *,
+    frames: int = 40,
+    seed: int = 0,
+    device: str = "auto",
+) -> dict[str, Any]:
+    """Evaluate and write table.md, results.json, results.csv and grid.png into `out`."""
+    dev = pick_device(device)
+    segnet = load_segnet(seg_run, dev)
+    restorers = [_load_restorer(Path(r), dev) for r in runs]
+    # filter parameters from the val town, at a middle level
+    val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1)
+    val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1, stride=max(1, len(val) // 6))
+    val_samples = [
+        (_image(s["degraded"]), _image(s["clean"]), _image(s["previous"]))
+        for s in (val[i] for i in range(min(6, len(val))))
+    ]
+    filters = {name: get_filter(name, **choose_parameters(name, val_samples)) for name in FILTERS}
+    methods = ["unguarded", *filters, *(name for name, _ in restorers)]
+    results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
+    grid_rows = []
+    for level in LEVELS:
+        test = RestorationFrames(data, "test", temporal=True, level=level, seed=seed)
+        test = RestorationFrames(
+            data, "test", temporal=True, level=level, seed=seed, stride=max(1, len(test) // frames)
+        )
+        sums = {m: {"mse": 0.0, "psnr": 0.0, "ssim": 0.0} for m in methods}
+        confusion = {m: Confusion() for m in methods}
+        n = min(frames, len(test))
+        for index in range(n):
+            s = test[index]
+            episode, i = test.items[index]
+            truth = test.dataset.load_frame(episode, i)["labels"]
+            clean, degraded, previous = _image(s["clean"]), _image(s["degraded"]), _image(s["previous"])
+            outputs = {"unguarded": degraded}
+            for name, f in filters.items():
+                outputs[name] = f(degraded, previous)
+            with torch.no_grad():
+                for name, model in restorers:
+                    x = s["degraded"][None].to(dev)
+                    p = s["previous"][None].to(dev) if model.temporal else None
+                    outputs[name] = model(x, p)[0].clamp(0, 1).cpu().numpy().transpose(1, 2, 0)
+            for name, img in outputs.items():
+                m = image_metrics(img.astype(np.float32), clean)
+                for k in ("mse", "psnr", "ssim"):
+                    sums[name][k] += m[k] if np.isfinite(m[k]) else 100.0
+                confusion[name].add(truth, predict(segnet, img, dev))
+            if index == 0:
+                grid_rows.append(_grid_row(clean, outputs, segnet, dev, [methods[0], methods[-1]]))
+        for name in methods:
+            results[name][level] = {k: v / n for k, v in sums[name].items()}
+            results[name][level]["pixel_accuracy"] = confusion[name].pixel_accuracy()
+            results[name][level]["miou"] = confusion[name].mean_iou()
+    summary = {
+        m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in METRICS} for m in methods
+    }
+    clean_miou = results["unguarded"][0]["miou"]
+    for m in methods:
+        summary[m]["miou_drop_from_clean"] = relative_drop(summary[m]["miou"], clean_miou)
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report = {
+        "methods": methods,
+        "per_level": results,
+        "mean_levels_1_4": summary,
+        "frames_per_level": frames,
+        "filters": {name: f.__dict__ for name, f in filters.items()},
+        "clean_miou": clean_miou,
+    }
+    (out_dir / "results.json").write_text(
+        json.dumps(report, indent=2, default=float) + "\n", encoding="utf-8"
+    )
+    _write_csv(out_dir / "results.csv", results)
+    (out_dir / "table.md").write_text(_table(report), encoding="utf-8")
+    cv2.imwrite(str(out_dir / "grid.png"), np.vstack(grid_rows)[:, :, ::-1])
+    return report
+
+
+def _grid_row(clean: np.ndarray, outputs: dict[str, np.ndarray], segnet, dev, names: list[str]) -> np.ndarray:
+    """clean | attacked | restored, each above its segmentation."""
+    tiles = []
+    for img in (clean, outputs[names[0]], outputs[names[1]]):
+        u8 = (np.clip(img, 0, 1) * 255).astype(np.uint8)
+        tiles.append(np.vstack([u8, colorize(predict(segnet, u8, dev))]))
+    return np.hstack(tiles)
+
+
+def _write_csv(path: Path, results: dict[str, dict[int, dict[str, float]]]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(["method", "level", *METRICS])
+        for method, levels in results.items():
+            for level, m in levels.items():
+                w.writerow([method, level, *(f"{m[k]:.6f}" for k in METRICS)])
+
+
+def _table(report: dict[str, Any]) -> str:
+    lines = [
+        "# Results on the test town",
+        "",
+        f"Mean over attack levels 1-4, {report['frames_per_level']} frames per level; segmentation by the "
+        f"model trained on clean frames (clean mIoU {report['clean_miou']:.4f}).",
+        "",
+        "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU | mIoU drop from clean |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for m in report["methods"]:
+        s = report["mean_levels_1_4"][m]
+        lines.append(
+            f"| {m} | {s['mse']:.4f} | {s['psnr']:.2f} | {s['ssim']:.4f} | {s['pixel_accuracy']:.4f} | "
+            f"{s['miou']:.4f} | {100 * s['miou_drop_from_clean']:.1f}% |"
+        )
+    for level in LEVELS:
+        lines += [
+            "",
+            f"## Level {level}",
+            "",
+            "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU |",
+            "|---|---|---|---|---|---|",
+        ]
+        for m in report["methods"]:
+            r = report["per_level"][m][level]
+            lines.append(
+                f"| {m} | {r['mse']:.4f} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['pixel_accuracy']:.4f} | "
+                f"{r['miou']:.4f} |"
+            )
+    return "\n".join(lines) + "\n"
