@@ -12,6 +12,8 @@ TOWNS ?= 5
 SEED  ?= 0
 DATA  ?= data/cl
 RUN   ?= runs/stae-ssim-mse
+SEG_RUN ?= runs/segnet
+RESULTS ?= results
 
 .DEFAULT_GOAL := help
 .PHONY: help setup system-deps towns dataset train eval view bench test test-all lint clean distclean
@@ -25,7 +27,7 @@ help:
 	@echo "make lint              ruff"
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
 	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); about 15 min on 2 cores"
-	@echo "make eval              not built yet (see README, Status)"
+	@echo "make eval              segmentation model (if missing), then every method on the test town -> $(RESULTS)"
 	@echo "make setup             build the environment only"
 
 setup: $(STAMP) system-deps
@@ -64,8 +66,10 @@ train: setup
 	$(BIN)/driveguard train --data $(DATA) --model stae --loss ssim-mse --out $(RUN) \
 	  $(if $(wildcard $(RUN)/last.pt),--resume,)
 
+# The segmentation model is trained first (a finished run is kept, a cut-short one continued).
 eval: setup
-	@echo "make $@: not built yet; see README.md, Status." >&2; exit 1
+	$(BIN)/driveguard train-seg --data $(DATA) --out $(SEG_RUN) $(if $(wildcard $(SEG_RUN)/last.pt),--resume,)
+	$(BIN)/driveguard eval --data $(DATA) --runs $(RUN) --seg $(SEG_RUN) --out $(RESULTS)
 
 test: setup
 	$(BIN)/python -m pytest

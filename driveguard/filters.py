@@ -49,7 +49,11 @@ class NLM:
 
 @dataclass(frozen=True)
 class MultiFrameNLM:
-    """Non-local means over (previous, current): patches are also searched in the previous frame."""
+    """Non-local means over (previous, current): patches are also searched in the previous frame.
+
+    OpenCV's temporal window is centred and odd, so the previous frame stands on both sides
+    of the current one: (previous, current, previous) with a window of 3.
+    """
 
     h: float = 10.0
     template: int = 7
@@ -58,9 +62,10 @@ class MultiFrameNLM:
     def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
         if previous is None:
             raise ValueError("multi-frame NLM needs the previous frame")
-        frames = [_u8(previous), _u8(image)]
+        prev = _u8(previous)
+        frames = [prev, _u8(image), prev]
         out = cv2.fastNlMeansDenoisingColoredMulti(
-            frames, 1, 1, None, self.h, self.h, self.template, self.search
+            frames, 1, 3, None, self.h, self.h, self.template, self.search
         )
         return _f32(out)
 
@@ -70,8 +75,9 @@ FILTERS = {"median": Median, "bilateral": Bilateral, "nlm": NLM, "nlm-multi": Mu
 GRIDS = {
     "median": [{"ksize": k} for k in (3, 5)],
     "bilateral": [{"diameter": d, "sigma_color": s, "sigma_space": s} for d in (5, 9) for s in (50.0, 100.0)],
-    "nlm": [{"h": h} for h in (7.0, 12.0, 20.0)],
-    "nlm-multi": [{"h": h} for h in (7.0, 12.0, 20.0)],
+    # the attacks reach sigma 0.4 (100 of 255): NLM needs filter strengths of that order
+    "nlm": [{"h": h} for h in (10.0, 25.0, 50.0)],
+    "nlm-multi": [{"h": h} for h in (10.0, 25.0, 50.0)],
 }
 
 

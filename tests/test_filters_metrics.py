@@ -56,3 +56,10 @@ def test_confusion_matrix_accuracy_and_iou():
     )
     assert c.mean_iou() == pytest.approx((0.5 + 0.5 + 0.5) / 3)
     assert relative_drop(0.9, 1.0) == pytest.approx(0.1)
+
+
+def test_multi_frame_nlm_uses_the_previous_frame(frames):
+    clean, noisy, previous = frames
+    multi = get_filter("nlm-multi", h=50.0)  # strong enough for this noise, so patches are averaged
+    assert not np.array_equal(multi(noisy, previous), get_filter("nlm", h=50.0)(noisy))
+    assert not np.array_equal(multi(noisy, previous), multi(noisy, np.zeros_like(previous)))
