@@ -14,9 +14,12 @@ DATA  ?= data/cl
 RUN   ?= runs/stae-ssim-mse
 SEG_RUN ?= runs/segnet
 RESULTS ?= results
+# extra arguments, e.g. TRAIN_ARGS="--epochs 200" for the paper's training length
+TRAIN_ARGS ?=
+SEG_ARGS ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help setup system-deps towns dataset train eval view bench test test-all lint clean distclean
+.PHONY: help setup system-deps towns dataset train eval paper view bench test test-all lint clean distclean
 
 help:
 	@echo "make dataset TOWNS=5   build the CL dataset into $(DATA): towns, episodes, splits; then check it"
@@ -28,6 +31,7 @@ help:
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
 	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); about 15 min on 2 cores"
 	@echo "make eval              segmentation model (if missing), then every method on the test town -> $(RESULTS)"
+	@echo "make paper             the paper's 5 configurations + segmentation + evaluation (~75 min; resumable)"
 	@echo "make setup             build the environment only"
 
 setup: $(STAMP) system-deps
@@ -56,6 +60,22 @@ dataset: setup
 view: setup
 	$(BIN)/simdata view $(DATA)
 
+# The paper's five restorer configurations, the segmentation model, then one evaluation.
+# Every step resumes, so an interrupted `make paper` continues where it stopped.
+PAPER_RUNS := ae:mse scae:mse scae:ssim scae:ssim-mse stae:ssim-mse
+paper: setup
+	@echo "make paper: 5 restorers (~12 min each at 10 epochs), the segmentation model (~5 min)" \
+	  "and the evaluation (~5 min): about 75 minutes on 2 cores."
+	@for spec in $(PAPER_RUNS); do \
+	  model=$${spec%%:*}; loss=$${spec#*:}; run=runs/paper/$$model-$$loss; \
+	  $(BIN)/driveguard train --data $(DATA) --model $$model --loss $$loss --out $$run -q $(TRAIN_ARGS) \
+	    $$(test -f $$run/last.pt && echo --resume) || exit 1; \
+	done
+	$(BIN)/driveguard train-seg --data $(DATA) --out $(SEG_RUN) -q $(SEG_ARGS) \
+	  $(if $(wildcard $(SEG_RUN)/last.pt),--resume,)
+	$(BIN)/driveguard eval --data $(DATA) --seg $(SEG_RUN) --out $(RESULTS)/paper \
+	  --runs $(foreach spec,$(PAPER_RUNS),runs/paper/$(subst :,-,$(spec)))
+
 bench: setup
 	$(BIN)/simdata bench --size 512x256 --frames 100
 	$(BIN)/simdata bench --size 1024x512 --frames 100
@@ -63,12 +83,12 @@ bench: setup
 
 # STAE with SSIM-MSE on the dataset `make dataset` wrote; reruns continue the run.
 train: setup
-	$(BIN)/driveguard train --data $(DATA) --model stae --loss ssim-mse --out $(RUN) \
+	$(BIN)/driveguard train --data $(DATA) --model stae --loss ssim-mse --out $(RUN) $(TRAIN_ARGS) \
 	  $(if $(wildcard $(RUN)/last.pt),--resume,)
 
 # The segmentation model is trained first (a finished run is kept, a cut-short one continued).
 eval: setup
-	$(BIN)/driveguard train-seg --data $(DATA) --out $(SEG_RUN) $(if $(wildcard $(SEG_RUN)/last.pt),--resume,)
+	$(BIN)/driveguard train-seg --data $(DATA) --out $(SEG_RUN) $(SEG_ARGS) $(if $(wildcard $(SEG_RUN)/last.pt),--resume,)
 	$(BIN)/driveguard eval --data $(DATA) --runs $(RUN) --seg $(SEG_RUN) --out $(RESULTS)
 
 test: setup
