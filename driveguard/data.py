@@ -66,6 +66,37 @@ def _tensor(img: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
 
 
+def load_split(root, split: str, first: int = 0, limit: int | None = None):
+    """(dataset, [(episode, frame index)], (W, H)) of a split, raising when it has no episodes.
+
+    `first` skips each episode's first frames (1 when a previous frame is needed); `limit`
+    keeps an evenly spaced subset of about that many items (for evaluation).
+    """
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; use one of {SPLITS}")
+    dataset = Dataset(root)
+    episodes = dataset.episodes(split)
+    if not episodes:
+        raise ValueError(
+            f"split {split!r} of {root} has no episodes (towns: {dataset.info.splits.get(split) or 'none'})"
+        )
+    items = [(e, i) for e in episodes for i in range(first, e.n_frames)]
+    if limit is not None:
+        items = items[:: max(1, len(items) // limit)]
+    return dataset, items, (dataset.info.camera["width"], dataset.info.camera["height"])
+
+
+def check_crop(crop: tuple[int, int] | None, size: tuple[int, int]) -> None:
+    """Crops must fit the frames and have sides divisible by 16 (the models halve 4 times)."""
+    if crop is not None and (crop[0] > size[0] or crop[1] > size[1]):
+        raise ValueError(
+            f"crop {crop[0]}x{crop[1]} is larger than the frames ({size[0]}x{size[1]}); "
+            "choose a smaller --crop"
+        )
+    if crop is not None and (crop[0] % 16 or crop[1] % 16):
+        raise ValueError(f"crop {crop[0]}x{crop[1]} must have sides divisible by 16")
+
+
 class _Frames(TorchDataset):
     """Shared sampling: load frames, augment them alike, attack them, make tensors."""
 
@@ -74,13 +105,7 @@ class _Frames(TorchDataset):
     ) -> None:
         if level is not None and level not in LEVELS:
             raise ValueError(f"level must be one of {LEVELS}, got {level!r}")
-        if crop is not None and (crop[0] > size[0] or crop[1] > size[1]):
-            raise ValueError(
-                f"crop {crop[0]}x{crop[1]} is larger than the frames ({size[0]}x{size[1]}); "
-                "choose a smaller --crop"
-            )
-        if crop is not None and (crop[0] % 16 or crop[1] % 16):
-            raise ValueError(f"crop {crop[0]}x{crop[1]} must have sides divisible by 16")
+        check_crop(crop, size)
         self.size = size
         self.temporal, self.crop, self.level, self.augment = temporal, crop, level, augment
         self.seed, self.epoch, self.aug = seed, 0, Augment()
@@ -133,7 +158,7 @@ class RestorationFrames(_Frames):
         level: a fixed attack level (evaluation); None draws 1 clean in 4, else levels 1-4.
         augment: apply the training augmentation.
         seed: base seed of every random draw.
-        stride: use every `stride`-th frame (to evaluate on a subset).
+        limit: keep an evenly spaced subset of about this many frames (to evaluate on a subset).
     """
 
     def __init__(
@@ -146,21 +171,10 @@ class RestorationFrames(_Frames):
         level: int | None = None,
         augment: bool = False,
         seed: int = 0,
-        stride: int = 1,
+        limit: int | None = None,
     ) -> None:
-        if split not in SPLITS:
-            raise ValueError(f"unknown split {split!r}; use one of {SPLITS}")
-        self.dataset = Dataset(root)
-        episodes = self.dataset.episodes(split)
-        if not episodes:
-            raise ValueError(
-                f"split {split!r} of {root} has no episodes (towns: "
-                f"{self.dataset.info.splits.get(split) or 'none'})"
-            )
-        size = (self.dataset.info.camera["width"], self.dataset.info.camera["height"])
+        self.dataset, self.items, size = load_split(root, split, first=1 if temporal else 0, limit=limit)
         super().__init__(temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size)
-        first = 1 if temporal else 0
-        self.items = [(e, i) for e in episodes for i in range(first, e.n_frames)][::stride]
 
     def __len__(self) -> int:
         return len(self.items)

@@ -64,8 +64,7 @@ def evaluate(
     segnet = load_segnet(seg_run, dev)
     restorers = [_load_restorer(Path(r), dev) for r in runs]
     # filter parameters from the val town, at a middle level
-    val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1)
-    val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1, stride=max(1, len(val) // 6))
+    val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1, limit=6)
     val_samples = [
         (_image(s["degraded"]), _image(s["clean"]), _image(s["previous"]))
         for s in (val[i] for i in range(min(6, len(val))))
@@ -75,10 +74,7 @@ def evaluate(
     results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
     grid_rows = []
     for level in LEVELS:
-        test = RestorationFrames(data, "test", temporal=True, level=level, seed=seed)
-        test = RestorationFrames(
-            data, "test", temporal=True, level=level, seed=seed, stride=max(1, len(test) // frames)
-        )
+        test = RestorationFrames(data, "test", temporal=True, level=level, seed=seed, limit=frames)
         sums = {m: {"mse": 0.0, "psnr": 0.0, "ssim": 0.0} for m in methods}
         confusion = {m: Confusion() for m in methods}
         n = min(frames, len(test))

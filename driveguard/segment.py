@@ -22,10 +22,10 @@ from torch.nn import functional as F
 from torch.utils.data import Dataset as TorchDataset
 from tqdm import tqdm
 
+from driveguard.data import check_crop, load_split
 from driveguard.metrics import IGNORE, Confusion
-from driveguard.train import _log_row, _save, pick_device
+from driveguard.train import _log_row, _save, batch_indices, pick_device
 from simdata import classes
-from simdata.dataset import SPLITS, Dataset
 
 LAST, BEST, LOG = "last.pt", "best.pt", "log.csv"
 
@@ -99,19 +99,11 @@ class SegFrames(TorchDataset):
         crop: tuple[int, int] | None = None,
         augment: bool = False,
         seed: int = 0,
-        stride: int = 1,
+        limit: int | None = None,
     ) -> None:
-        if split not in SPLITS:
-            raise ValueError(f"unknown split {split!r}; use one of {SPLITS}")
-        self.dataset = Dataset(root)
-        episodes = self.dataset.episodes(split)
-        if not episodes:
-            raise ValueError(f"split {split!r} of {root} has no episodes")
-        w, h = self.dataset.info.camera["width"], self.dataset.info.camera["height"]
-        if crop is not None and (crop[0] > w or crop[1] > h):
-            raise ValueError(f"crop {crop[0]}x{crop[1]} is larger than the frames ({w}x{h})")
-        self.items = [(e, i) for e in episodes for i in range(e.n_frames)][::stride]
-        self.size, self.crop, self.augment, self.seed, self.epoch = (w, h), crop, augment, seed, 0
+        self.dataset, self.items, size = load_split(root, split, limit=limit)
+        check_crop(crop, size)
+        self.size, self.crop, self.augment, self.seed, self.epoch = size, crop, augment, seed, 0
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -166,8 +158,7 @@ def predict(model: SegNet, rgb: np.ndarray, device: torch.device) -> np.ndarray:
 
 def evaluate_seg(model: SegNet, root: str, split: str, frames: int, device: torch.device) -> dict[str, Any]:
     model.eval()
-    data = SegFrames(root, split)
-    data = SegFrames(root, split, stride=max(1, len(data) // frames))
+    data = SegFrames(root, split, limit=frames)
     confusion = Confusion()
     for index in range(min(frames, len(data))):
         episode, i = data.items[index]
@@ -220,9 +211,8 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     while step < total:
         epoch = step // steps_per_epoch
         data.set_epoch(epoch)
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(data))
-        k = step % steps_per_epoch
-        samples = [data[int(i)] for i in order[k * cfg.batch_size : (k + 1) * cfg.batch_size]]
+        indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
+        samples = [data[int(i)] for i in indices]
         x = torch.stack([s["rgb"] for s in samples]).to(device)
         y = torch.stack([s["labels"] for s in samples]).to(device)
         loss = F.cross_entropy(model(x), y, ignore_index=IGNORE)

@@ -63,6 +63,13 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
 
 
+def batch_indices(seed: int, step: int, steps_per_epoch: int, n: int, batch_size: int) -> np.ndarray:
+    """The sample indices of `step`: a slice of its epoch's permutation, seeded by (seed, epoch)."""
+    epoch, k = divmod(step, steps_per_epoch)
+    order = np.random.default_rng([seed, epoch]).permutation(n)
+    return order[k * batch_size : (k + 1) * batch_size]
+
+
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -90,10 +97,7 @@ def validate(
     model.eval()
     out: dict[str, Any] = {}
     for level in range(5):
-        data = RestorationFrames(root, "val", temporal=temporal, level=level, seed=seed + 999)
-        data = RestorationFrames(
-            root, "val", temporal=temporal, level=level, seed=seed + 999, stride=max(1, len(data) // frames)
-        )
+        data = RestorationFrames(root, "val", temporal=temporal, level=level, seed=seed + 999, limit=frames)
         sums = {"mse": 0.0, "ssim": 0.0, "median_mse": 0.0, "median_ssim": 0.0}
         n = 0
         for index in range(min(frames, len(data))):
@@ -216,9 +220,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     while step < total:
         epoch = step // steps_per_epoch
         data.set_epoch(epoch)
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(data))
-        k = step % steps_per_epoch
-        chosen = order[k * cfg.batch_size : (k + 1) * cfg.batch_size]
+        chosen = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
         batch = _batch(data, chosen[rank::world], device)  # this rank's shard of the batch
         with torch.autocast(device.type, enabled=use_amp):
             restored = net(batch["degraded"], batch.get("previous"))
