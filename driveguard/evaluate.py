@@ -17,7 +17,9 @@ import cv2
 import numpy as np
 import torch
 
+from driveguard import plots
 from driveguard.data import RestorationFrames
+from driveguard.degrade import Attack
 from driveguard.filters import FILTERS, choose_parameters, get_filter
 from driveguard.metrics import Confusion, image_metrics, relative_drop
 from driveguard.models import get_model
@@ -28,6 +30,21 @@ from simdata.classes import colorize
 LEVELS = (0, 1, 2, 3, 4)
 METRICS = ("mse", "psnr", "ssim", "pixel_accuracy", "miou")
 LOSS_NAMES = {"mse": "MSE", "ssim": "SSIM", "ssim-mse": "SSIM-MSE"}
+
+# The paper's Table 2 (its own data: Cityscapes and CARLA, averaged over its noise levels;
+# segmentation on CARLA): MSE, PSNR, SSIM, pixel accuracy, IoU. Shown beside ours for reference.
+PAPER_TABLE2 = {
+    "SCAE(SSIM-MSE)": (0.001609809, 28.88083292, 0.809236498, 0.614963399, 0.262517246),
+    "STAE(SSIM-MSE)": (0.001590869, 29.01536878, 0.834861451, 0.679464035, 0.302267252),
+    "AE(MSE)": (0.002378508, 26.85623264, 0.741865986, 0.529475664, 0.20174148),
+    "SCAE(MSE)": (0.001650406, 28.64276771, 0.786420672, 0.570991854, 0.243014075),
+    "SCAE(SSIM)": (0.001912629, 28.2089766, 0.816084715, 0.611822439, 0.256787356),
+    "bilateral": (0.027107959, 25.35342745, 0.488412969, 0.545451794, 0.199243602),
+    "median": (0.002277899, 28.1580106, 0.747806808, 0.5278731, 0.248135077),
+}
+# the blank-region picture: an attack of blanks only, placed apart in the two frames
+BLANK_ATTACK = Attack(level=3, noise="gaussian", artifact="blank")
+TILE = (256, 128)  # grid tiles, W x H
 
 
 def _load_restorer(run: Path, device: torch.device):
@@ -71,6 +88,8 @@ def evaluate(
     ]
     filters = {name: get_filter(name, **choose_parameters(name, val_samples)) for name in FILTERS}
     methods = ["unguarded", *filters, *(name for name, _ in restorers)]
+    # the grid shows the attacked frame, the median filter and up to two restorers
+    shown = ["unguarded", "median", *[name for name, _ in restorers][-2:]]
     results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
     grid_rows = []
     for level in LEVELS:
@@ -86,22 +105,19 @@ def evaluate(
             outputs = {"unguarded": degraded}
             for name, f in filters.items():
                 outputs[name] = f(degraded, previous)
-            with torch.no_grad():
-                for name, model in restorers:
-                    x = s["degraded"][None].to(dev)
-                    p = s["previous"][None].to(dev) if model.temporal else None
-                    outputs[name] = model(x, p)[0].clamp(0, 1).cpu().numpy().transpose(1, 2, 0)
+            outputs.update(_restore(restorers, s["degraded"], s["previous"], dev))
             for name, img in outputs.items():
                 m = image_metrics(img.astype(np.float32), clean)
                 for k in ("mse", "psnr", "ssim"):
                     sums[name][k] += m[k] if np.isfinite(m[k]) else 100.0
                 confusion[name].add(truth, predict(segnet, img, dev))
             if index == 0:
-                grid_rows.append(_grid_row(clean, outputs, segnet, dev, [methods[0], methods[-1]]))
+                grid_rows.append(_grid_row(f"level {level}", clean, outputs, segnet, dev, shown))
         for name in methods:
             results[name][level] = {k: v / n for k, v in sums[name].items()}
             results[name][level]["pixel_accuracy"] = confusion[name].pixel_accuracy()
             results[name][level]["miou"] = confusion[name].mean_iou()
+    grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed))
     summary = {
         m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in METRICS} for m in methods
     }
@@ -117,23 +133,80 @@ def evaluate(
         "frames_per_level": frames,
         "filters": {name: f.__dict__ for name, f in filters.items()},
         "clean_miou": clean_miou,
+        "paper_table2": {m: dict(zip(METRICS, v)) for m, v in PAPER_TABLE2.items()},
     }
     (out_dir / "results.json").write_text(
         json.dumps(report, indent=2, default=float) + "\n", encoding="utf-8"
     )
     _write_csv(out_dir / "results.csv", results)
     (out_dir / "table.md").write_text(_table(report), encoding="utf-8")
-    cv2.imwrite(str(out_dir / "grid.png"), np.vstack(grid_rows)[:, :, ::-1])
+    header = _header(["clean", "attacked", *shown[1:]])
+    cv2.imwrite(str(out_dir / "grid.png"), np.vstack([header, *grid_rows])[:, :, ::-1])
+    plots.plot_levels(results, LEVELS, out_dir / "levels.png")
     return report
 
 
-def _grid_row(clean: np.ndarray, outputs: dict[str, np.ndarray], segnet, dev, names: list[str]) -> np.ndarray:
-    """clean | attacked | restored, each above its segmentation."""
+def _restore(restorers, degraded: torch.Tensor, previous: torch.Tensor, dev) -> dict[str, np.ndarray]:
+    """Each restorer's output, (H, W, 3) float32 in [0, 1]; STAE also gets the previous frame."""
+    out = {}
+    with torch.no_grad():
+        for name, model in restorers:
+            x = degraded[None].to(dev)
+            p = previous[None].to(dev) if model.temporal else None
+            out[name] = model(x, p)[0].clamp(0, 1).cpu().numpy().transpose(1, 2, 0)
+    return out
+
+
+def _label(tile: np.ndarray, text: str) -> np.ndarray:
+    out = np.ascontiguousarray(tile)
+    cv2.putText(out, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(out, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def _header(names: list[str]) -> np.ndarray:
+    strip = np.full((20, TILE[0] * len(names), 3), 255, np.uint8)
+    for i, name in enumerate(names):
+        cv2.putText(
+            strip, name, (i * TILE[0] + 4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
+        )
+    return strip
+
+
+def _grid_row(
+    title: str, clean: np.ndarray, outputs: dict[str, np.ndarray], segnet, dev, names: list[str]
+) -> np.ndarray:
+    """clean | attacked | filtered | restored..., each above its segmentation, at tile size."""
     tiles = []
-    for img in (clean, outputs[names[0]], outputs[names[1]]):
+    for k, img in enumerate([clean, *(outputs[n] for n in names)]):
         u8 = (np.clip(img, 0, 1) * 255).astype(np.uint8)
-        tiles.append(np.vstack([u8, colorize(predict(segnet, u8, dev))]))
+        seg = colorize(predict(segnet, u8, dev))
+        pair = [cv2.resize(a, TILE, interpolation=cv2.INTER_AREA) for a in (u8, seg)]
+        if k == 0:
+            pair[0] = _label(pair[0], title)
+        tiles.append(np.vstack(pair))
     return np.hstack(tiles)
+
+
+def _blank_row(data: str, filters, restorers, segnet, dev, names: list[str], seed: int) -> np.ndarray:
+    """A frame whose blanked regions only the temporal model can fill from the previous frame."""
+    test = RestorationFrames(data, "test", temporal=True, level=0, seed=seed, limit=1)
+    s = test[0]
+    clean, previous_clean = _image(s["clean"]), _image(s["previous"])
+    rng = np.random.default_rng(seed + 7)
+    previous = BLANK_ATTACK.apply(previous_clean, rng)
+    degraded = BLANK_ATTACK.apply(clean, rng)
+    outputs = {"unguarded": degraded}
+    outputs.update({name: f(degraded, previous) for name, f in filters.items()})
+    outputs.update(
+        _restore(
+            restorers,
+            torch.from_numpy(degraded.transpose(2, 0, 1).copy()),
+            torch.from_numpy(previous.transpose(2, 0, 1).copy()),
+            dev,
+        )
+    )
+    return _grid_row("blank regions", clean, outputs, segnet, dev, names)
 
 
 def _write_csv(path: Path, results: dict[str, dict[int, dict[str, float]]]) -> None:
@@ -152,14 +225,23 @@ def _table(report: dict[str, Any]) -> str:
         f"Mean over attack levels 1-4, {report['frames_per_level']} frames per level; segmentation by the "
         f"model trained on clean frames (clean mIoU {report['clean_miou']:.4f}).",
         "",
-        "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU | mIoU drop from clean |",
-        "|---|---|---|---|---|---|---|",
+        "The paper's own Table 2 figures (its CS & CL data, its models) stand beside ours for reference.",
+        "",
+        "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU | mIoU drop from clean "
+        "| paper MSE | paper PSNR | paper SSIM | paper pixel accuracy | paper IoU |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for m in report["methods"]:
         s = report["mean_levels_1_4"][m]
+        paper = PAPER_TABLE2.get(m)
+        theirs = (
+            f"{paper[0]:.4f} | {paper[1]:.2f} | {paper[2]:.4f} | {paper[3]:.4f} | {paper[4]:.4f}"
+            if paper
+            else "– | – | – | – | –"
+        )
         lines.append(
             f"| {m} | {s['mse']:.4f} | {s['psnr']:.2f} | {s['ssim']:.4f} | {s['pixel_accuracy']:.4f} | "
-            f"{s['miou']:.4f} | {100 * s['miou_drop_from_clean']:.1f}% |"
+            f"{s['miou']:.4f} | {100 * s['miou_drop_from_clean']:.1f}% | {theirs} |"
         )
     for level in LEVELS:
         lines += [

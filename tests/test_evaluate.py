@@ -60,7 +60,27 @@ def test_eval_writes_the_table_json_csv_and_grid(runs):
     assert "| STAE(SSIM-MSE) |" in table and "## Level 4" in table
     assert json.loads((root / "results" / "results.json").read_text())["frames_per_level"] == 2
     assert (root / "results" / "results.csv").read_text().count("\n") == 1 + 6 * 5
-    assert (root / "results" / "grid.png").stat().st_size > 1000
+    # the paper's figures stand beside ours where the paper has the method
+    row = next(line for line in table.splitlines() if line.startswith("| median |"))
+    assert "0.5279" in row and "| unguarded |" in table and "– | – |" in table
+    import cv2
+
+    grid = cv2.imread(str(root / "results" / "grid.png"))
+    # a header, five levels and the blank-region row; clean, attacked, median and STAE columns
+    assert grid.shape == (20 + 6 * 2 * 128, 4 * 256, 3)
+    plot = cv2.imread(str(root / "results" / "levels.png"))
+    assert plot is not None and plot.shape[1] > 600 and plot.std() > 10
+
+
+def test_eval_refuses_a_dataset_without_a_test_split(runs, tmp_path, capsys):
+    from test_train import _synthetic
+
+    root, _ = runs
+    data = _synthetic(tmp_path / "ds", {"train": ["town01"], "val": ["town02"]})
+    args = ["eval", "--data", str(data), "--seg", str(root / "seg"), "--runs", str(root / "stae")]
+    assert main([*args, "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "'test'" in err and "no episodes" in err
 
 
 def test_eval_names_missing_checkpoints(runs, tmp_path, capsys):
