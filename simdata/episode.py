@@ -20,7 +20,7 @@ from simdata.dataset import EpisodeWriter
 from simdata.materials import build_atlas, build_materials
 from simdata.network import read_network
 from simdata.recipe import Recipe
-from simdata.towns import NET_FILE, SUMOCFG_FILE, read_town
+from simdata.towns import NET_FILE, SUMOCFG_FILE, is_highway_town, read_town
 from simdata.traffic import Simulation, Snapshot
 from simdata.weather import PRESETS, DynamicWeather, WeatherParameters, lighting, preset
 from simdata.world import World, build_world
@@ -88,11 +88,12 @@ def check_town(town_dir: Path) -> dict[str, Any]:
     if not town_dir.is_dir():
         raise FileNotFoundError(f"town folder {town_dir} does not exist; build towns with `simdata towns`")
     info = read_town(town_dir)
-    missing = [
-        name
-        for name in (NET_FILE, SUMOCFG_FILE, *info.get("files", {}).get("routes", []))
-        if not (town_dir / name).is_file()
-    ]
+    needed = (
+        list(info["files"].values())
+        if is_highway_town(info)
+        else [NET_FILE, SUMOCFG_FILE, *info.get("files", {}).get("routes", [])]
+    )
+    missing = [name for name in needed if not (town_dir / name).is_file()]
     if missing:
         raise FileNotFoundError(
             f"town folder {town_dir} lacks {', '.join(missing)}; rebuild it with `simdata towns --overwrite`"
@@ -104,9 +105,34 @@ def load_world(town_dir: Path) -> tuple[World, Any, dict[str, Any]]:
     """The static world, the texture atlas and town.json of a built town."""
     info = check_town(town_dir)
     recipe = Recipe.from_dict(info["recipe"])
-    world = build_world(read_network(Path(town_dir) / NET_FILE), recipe, seed=info["seed"])
+    if is_highway_town(info):
+        from simdata.highway import LANES_FILE, read_lanes  # noqa: PLC0415
+        from simdata.motorway import build_highway_world  # noqa: PLC0415
+
+        world = build_highway_world(read_lanes(Path(town_dir) / LANES_FILE), recipe, seed=info["seed"])
+    else:
+        world = build_world(read_network(Path(town_dir) / NET_FILE), recipe, seed=info["seed"])
     atlas = build_atlas(build_materials(recipe, seed=info["seed"]))
     return world, atlas, info
+
+
+HIGHWAY_WARMUP_S = 3.0  # highway-env's traffic starts spread out: a long warm-up only drives away
+
+
+def open_traffic(town_dir: Path, info: dict[str, Any], seed: int, step_length_s: float, warmup_s: float):
+    """The traffic of a town: SUMO's Simulation, or highway-env's for a highway scene."""
+    if is_highway_town(info):
+        from simdata.highway import HighwayTraffic  # noqa: PLC0415
+
+        layout = Recipe.from_dict(info["recipe"]).network.layout
+        return HighwayTraffic(
+            layout.scenario,
+            config=layout.config(),
+            seed=seed,
+            step_length_s=step_length_s,
+            warmup_s=min(warmup_s, HIGHWAY_WARMUP_S),
+        )
+    return Simulation(town_dir, seed=seed, step_length_s=step_length_s, warmup_s=warmup_s)
 
 
 def _box_corners(center, size, yaw: float) -> np.ndarray:
@@ -194,7 +220,7 @@ def record_episode(
     weather_at = config.weather_at()
     dt = 1.0 / config.fps
     with (
-        Simulation(town_dir, seed=config.seed, step_length_s=dt, warmup_s=config.warmup_s) as sim,
+        open_traffic(town_dir, info, config.seed, dt, config.warmup_s) as sim,
         Renderer(static, atlas, camera, antialias=config.antialias) as renderer,
         EpisodeWriter(out_dir) as writer,
     ):

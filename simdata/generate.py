@@ -57,6 +57,9 @@ class GenerateConfig:
     # share of episodes whose weather changes as they run (the paper's CL data: ~80%)
     dynamic_fraction: float = 0.8
     warmup_s: float = 120.0
+    # town styles, cycled over the towns (empty: the five SUMO styles in order); a highway-env
+    # style such as motorway or roundabout adds scenes of that kind
+    styles: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.towns < 1:
@@ -69,6 +72,10 @@ class GenerateConfig:
             raise ValueError(f"dynamic_fraction must be in [0, 1], got {self.dynamic_fraction}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        from simdata.recipe import get_style  # noqa: PLC0415
+
+        for style in self.styles:
+            get_style(style)  # an unknown style names the valid ones
         RecordConfig(
             frames=self.frames_per_episode,
             fps=self.fps,
@@ -78,7 +85,12 @@ class GenerateConfig:
         )  # validates the rest
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(self)
+        if self.styles:
+            out["styles"] = list(self.styles)
+        else:
+            del out["styles"]  # the default, left out so older datasets still match
+        return out
 
 
 @dataclass(frozen=True)
@@ -244,7 +256,7 @@ def generate(
     out = Path(out)
     prepare_output(out, config, overwrite)
     out.mkdir(parents=True, exist_ok=True)
-    specs = plan_towns(config.towns, seed=config.seed)
+    specs = plan_towns(config.towns, seed=config.seed, styles=config.styles)
     build_towns(specs, out / TOWNS_DIR, overwrite=overwrite, workers=min(workers, 2))
     towns = [s.id for s in specs]
     splits = default_splits(towns)

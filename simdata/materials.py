@@ -88,6 +88,17 @@ def _slats(size: int, seed: int) -> np.ndarray:
     return img
 
 
+def _beam(size: int) -> np.ndarray:
+    """Galvanised steel with the two grooves of a W-beam guard rail."""
+    img = np.empty((size, size, 3), np.uint8)
+    img[:] = (168, 172, 174)
+    v = np.arange(size)
+    for centre in (size // 3, 2 * size // 3):
+        img[np.abs(v - centre) < size // 16] = (128, 132, 136)
+    img[: size // 20] = img[-size // 20 :] = (190, 194, 196)
+    return img
+
+
 def _sign_face(kind: str, size: int = CELL_PX) -> np.ndarray:
     """A traffic-sign face on grey metal: stop, yield, back, or a speed limit in km/h."""
     img = np.full((size, size, 3), (150, 150, 150), np.uint8)
@@ -214,6 +225,7 @@ def build_materials(recipe: Recipe, seed: int = 0) -> dict[str, MaterialSpec]:
             wet_darkening=0.25,
         ),
         "fence": MaterialSpec("Fence", (_slats(px, seed),), roughness=0.8, wet_darkening=0.2),
+        "guardrail": MaterialSpec("GuardRail", (_beam(px),), roughness=0.35, wet_darkening=0.1),
         "vegetation": MaterialSpec(
             "Vegetation",
             (

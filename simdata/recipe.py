@@ -177,11 +177,57 @@ class PlainLayout:
         _fraction("oneway_fraction", self.oneway_fraction)
 
 
+# highway-env's scenarios by simdata's names, and their current environment ids
+HIGHWAY_SCENARIOS = {
+    "highway": "highway-v0",
+    "merge": "merge-v1",
+    "roundabout": "roundabout-v1",
+    "intersection": "intersection-v2",
+    "racetrack": "racetrack-v1",
+}
+
+
+@dataclass(frozen=True)
+class HighwayLayout:
+    """A highway-env scenario: its road network and its traffic come from highway-env, not SUMO.
+
+    The network recipe's other numbers (lanes, speeds, widths) are SUMO's and unused here.
+    """
+
+    # one of HIGHWAY_SCENARIOS
+    scenario: str = "highway"
+    # overrides of the scenario's own config; 0 keeps the scenario's value (highway and merge
+    # know lanes_count and vehicles_count, highway vehicles_density)
+    lanes_count: int = 0
+    vehicles_count: int = 0
+    vehicles_density: float = 0.0
+    # long roads (highway-v0's is 10 km) are built this far [m]
+    max_length_m: float = 3000.0
+
+    def __post_init__(self) -> None:
+        if self.scenario not in HIGHWAY_SCENARIOS:
+            raise ValueError(
+                f"unknown highway-env scenario {self.scenario!r}; valid: {', '.join(HIGHWAY_SCENARIOS)}"
+            )
+        for name in ("lanes_count", "vehicles_count"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0 (0 keeps the scenario's), got {getattr(self, name)}")
+        _non_negative("vehicles_density", self.vehicles_density)
+        if not 100.0 <= self.max_length_m <= 10000.0:
+            raise ValueError(f"max_length_m must be in [100, 10000], got {self.max_length_m}")
+
+    def config(self) -> dict[str, Any]:
+        """The highway-env config keys this layout overrides."""
+        keys = ("lanes_count", "vehicles_count", "vehicles_density")
+        return {k: getattr(self, k) for k in keys if getattr(self, k)}
+
+
 LAYOUTS: dict[str, type] = {
     "grid": GridLayout,
     "spider": SpiderLayout,
     "random": RandomLayout,
     "plain": PlainLayout,
+    "highway": HighwayLayout,
 }
 
 
@@ -189,7 +235,7 @@ LAYOUTS: dict[str, type] = {
 class NetworkRecipe:
     """How the road network is made."""
 
-    # one of LAYOUTS: grid | spider | random | plain
+    # one of LAYOUTS: grid | spider | random | plain (SUMO), or highway (a highway-env scene)
     generator: str = "grid"
     # driving lanes per direction, and their speed limit
     lanes: int = 1
@@ -219,6 +265,11 @@ class NetworkRecipe:
             _positive(name, getattr(self, name))
         _non_negative("junction_radius_m", self.junction_radius_m)
         _non_negative("tls_threshold_kmh", self.tls_threshold_kmh)
+
+    @property
+    def is_highway(self) -> bool:
+        """Road and traffic come from highway-env."""
+        return self.generator == "highway"
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str = "network") -> NetworkRecipe:

@@ -399,7 +399,33 @@ def _count_routes(folder: Path, route_files: list[str]) -> dict[str, int]:
     return counts
 
 
+def _build_highway_into(spec: TownSpec, folder: Path) -> dict[str, Any]:
+    """A highway-env scene: its lanes (lanes.json) and town.json; highway-env runs its traffic."""
+    from simdata import highway, motorway  # noqa: PLC0415
+
+    if spec.source is not None:
+        raise ValueError(
+            f"style {spec.recipe.name!r} is a highway-env scene; imported networks need a SUMO style"
+        )
+    layout = spec.recipe.network.layout
+    lanes = highway.scene_lanes(layout, seed=spec.seed)
+    highway.write_lanes(folder / highway.LANES_FILE, lanes)
+    info = spec.identity()
+    info["files"] = {"lanes": highway.LANES_FILE}
+    info["highway_env"] = {"env_id": highway.env_id(layout.scenario), "config": layout.config()}
+    info["stats"] = motorway.lanes_stats(lanes)
+    (folder / TOWN_JSON).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return info
+
+
+def is_highway_town(info: dict[str, Any]) -> bool:
+    """Whether a town.json describes a highway-env scene (no SUMO files)."""
+    return "highway_env" in info
+
+
 def _build_into(spec: TownSpec, folder: Path) -> dict[str, Any]:
+    if spec.recipe.network.is_highway:
+        return _build_highway_into(spec, folder)
     build_network(spec, folder)
     network = read_network(folder / NET_FILE)
     if not network.driving_lanes():

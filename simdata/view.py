@@ -75,10 +75,22 @@ def _png64(rgb: np.ndarray, fmt: str = ".png") -> str:
 
 def town_map(root: Path, town: str, episodes: list[EpisodeRef], size_px: int = 420) -> np.ndarray:
     """A top-down map: roads grey, sidewalks light, each episode's ego path in its colour."""
+    from simdata.highway import LANES_FILE, read_lanes  # noqa: PLC0415
     from simdata.network import read_network  # noqa: PLC0415
 
-    net = read_network(root / TOWNS_DIR / town / "net.net.xml")
-    xmin, ymin, xmax, ymax = net.bounds
+    folder = root / TOWNS_DIR / town
+    if (folder / LANES_FILE).is_file():  # a highway-env scene
+        roads = [(lane.centre, lane.width_m) for lane in read_lanes(folder / LANES_FILE)]
+        walks, junctions = [], []
+        points = np.vstack([c for c, _ in roads])
+        xmin, ymin = points.min(axis=0)
+        xmax, ymax = points.max(axis=0)
+    else:
+        net = read_network(folder / "net.net.xml")
+        roads = [(lane.shape, lane.width_m) for lane in net.driving_lanes()]
+        walks = [(lane.shape, lane.width_m) for lane in net.sidewalk_lanes()]
+        junctions = [j.polygon for j in net.junctions.values() if len(j.polygon) >= 3]
+        xmin, ymin, xmax, ymax = net.bounds
     scale = (size_px - 20) / max(xmax - xmin, ymax - ymin, 1.0)
     img = np.full((size_px, size_px, 3), (235, 240, 230), np.uint8)
 
@@ -88,13 +100,12 @@ def town_map(root: Path, town: str, episodes: list[EpisodeRef], size_px: int = 4
             [10 + (p[:, 0] - xmin) * scale, size_px - 10 - (p[:, 1] - ymin) * scale]
         ).astype(np.int32)
 
-    for lane in net.sidewalk_lanes():
-        cv2.polylines(img, [px(lane.shape)], False, (205, 200, 210), max(1, int(lane.width_m * scale)))
-    for lane in net.driving_lanes():
-        cv2.polylines(img, [px(lane.shape)], False, (120, 120, 125), max(1, int(lane.width_m * scale)))
-    for junction in net.junctions.values():
-        if len(junction.polygon) >= 3:
-            cv2.fillPoly(img, [px(junction.polygon)], (120, 120, 125))
+    for shape, width in walks:
+        cv2.polylines(img, [px(shape)], False, (205, 200, 210), max(1, int(width * scale)))
+    for shape, width in roads:
+        cv2.polylines(img, [px(shape)], False, (120, 120, 125), max(1, int(width * scale)))
+    for polygon in junctions:
+        cv2.fillPoly(img, [px(polygon)], (120, 120, 125))
     for k, episode in enumerate(episodes):
         path = np.array([f["ego"]["center"][:2] for f in Dataset.frames_meta(episode)])
         colour = PATH_COLOURS[k % len(PATH_COLOURS)]

@@ -34,6 +34,7 @@ MATERIAL_CLASS = {
     "building": "Building",
     "wall": "Wall",
     "fence": "Fence",
+    "guardrail": "GuardRail",
     "vegetation": "Vegetation",
     "pole": "Pole",
     "lamp": "Pole",

@@ -13,11 +13,23 @@ from simdata.recipe import Recipe, get_style, load_recipe, style_for, styles, to
 def test_registry_has_five_distinct_styles_in_order():
     registry = styles()
     assert list(registry)[:5] == list(recipe.STYLE_ORDER)
-    generators = {r.network.generator for r in registry.values()}
+    generators = {registry[name].network.generator for name in recipe.STYLE_ORDER}
     assert generators == {"grid", "spider", "random", "plain"}
+    # the highway-env scenes come after the five SUMO styles, never in a default town list
+    scenes = {name: r.network.layout.scenario for name, r in registry.items() if r.network.is_highway}
+    assert scenes == {"motorway": "highway", "roundabout": "roundabout"}
+    assert {style_for(n) for n in range(1, 11)} == set(recipe.STYLE_ORDER)
 
 
-@pytest.mark.parametrize("name", recipe.STYLE_ORDER)
+def test_highway_layouts_refuse_unknown_scenarios_and_bad_numbers():
+    with pytest.raises(ValueError, match="unknown highway-env scenario 'autobahn'.*highway, merge"):
+        recipe.HighwayLayout(scenario="autobahn")
+    with pytest.raises(ValueError, match="lanes_count must be >= 0"):
+        recipe.HighwayLayout(lanes_count=-1)
+    assert recipe.HighwayLayout(lanes_count=3).config() == {"lanes_count": 3}
+
+
+@pytest.mark.parametrize("name", [*recipe.STYLE_ORDER, "motorway", "roundabout"])
 def test_every_style_round_trips_through_json(name):
     r = get_style(name)
     again = Recipe.from_dict(json.loads(json.dumps(r.to_dict())))
