@@ -93,3 +93,70 @@ def format_report(result: dict[str, Any]) -> str:
     lines.append(f"  with PNGs    {result['fps_with_png']:8.1f} frames/s")
     lines.append(json.dumps(result, sort_keys=True))
     return "\n".join(lines)
+
+
+ENVS = ("town", "highway3d")
+
+
+def run_env_bench(env: str = "town", size: tuple[int, int] = (256, 128), steps: int = 50) -> dict[str, Any]:
+    """Steps per second of simdata/Town-v0 or simdata/Highway3D-v0 with the camera at `size`.
+
+    Resets are not timed. For Highway3D the same steps of bare highway-v0 (no camera) are
+    timed too, so the camera's share shows.
+    """
+    import gymnasium as gym  # noqa: PLC0415
+
+    from simdata import envs  # noqa: PLC0415 - registers the environments
+    from simdata.render import select_platform  # noqa: PLC0415
+
+    if env not in ENVS:
+        raise ValueError(f"unknown environment {env!r}; valid: {', '.join(ENVS)}")
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    width, height = size
+
+    def timed(make) -> list[float]:
+        e = make()
+        try:
+            e.reset(seed=0)
+            out = []
+            for i in range(steps):
+                action = envs.ACTIONS_BY_NAME["FASTER"] if i < 3 else envs.ACTIONS_BY_NAME["IDLE"]
+                t0 = time.perf_counter()
+                _, _, terminated, truncated, _ = e.step(action)
+                out.append(time.perf_counter() - t0)
+                if terminated or truncated:
+                    e.reset(seed=i + 1)
+        finally:
+            e.close()
+        return out
+
+    result: dict[str, Any] = {"env": env, "size": f"{width}x{height}", "steps": steps}
+    with tempfile.TemporaryDirectory(prefix="simdata-bench-") as tmp:
+        if env == "town":
+            spec = plan_towns(1, seed=0)[0]
+            build_town(spec, Path(tmp))
+            per_step = timed(lambda: gym.make("simdata/Town-v0", town=Path(tmp) / spec.id, size=size))
+            result["town"] = spec.recipe.name
+        else:
+            per_step = timed(lambda: gym.make("simdata/Highway3D-v0", size=size))
+            from simdata.highway import make_env  # noqa: PLC0415
+
+            bare = timed(lambda: make_env("highway"))
+            result["highway_env_alone_steps_per_s"] = round(1.0 / statistics.median(bare), 2)
+    result["platform"] = select_platform()
+    result["median_ms"] = round(1000 * statistics.median(per_step), 1)
+    result["steps_per_s"] = round(1.0 / statistics.median(per_step), 2)
+    result["mean_steps_per_s"] = round(steps / sum(per_step), 2)
+    return result
+
+
+def format_env_report(result: dict[str, Any]) -> str:
+    r = result
+    line = (
+        f"simdata bench --env {r['env']} {r['size']}, {r['steps']} steps, {r['platform']}: "
+        f"{r['steps_per_s']} steps/s (median step {r['median_ms']} ms; mean {r['mean_steps_per_s']})"
+    )
+    if "highway_env_alone_steps_per_s" in result:
+        line += f"; highway-v0 without the camera {result['highway_env_alone_steps_per_s']} steps/s"
+    return line + "\n" + json.dumps(result, sort_keys=True)

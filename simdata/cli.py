@@ -80,7 +80,7 @@ def _cmd_towns(args: argparse.Namespace) -> int:
         print(header)
         for info in infos:
             s = info["stats"]
-            routes = s["routes"]
+            routes = s.get("routes", {})
             vehicles = sum(v for k, v in routes.items() if k != "pedestrians")
             print(
                 f"{info['id']:8s} {info['style']:10s} {s['road_km']:8.2f} {s['junctions']:7d} "
@@ -154,6 +154,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         seed=args.seed,
         dynamic_fraction=args.dynamic_fraction,
         warmup_s=args.warmup_s,
+        styles=tuple(args.style),
     )
     start = time.perf_counter()
     bar = tqdm(desc="frames", unit="frame", disable=args.quiet, smoothing=0.05)
@@ -221,8 +222,11 @@ def _cmd_gallery(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from simdata.bench import format_report, run_bench  # noqa: PLC0415
+    from simdata.bench import format_env_report, format_report, run_bench, run_env_bench  # noqa: PLC0415
 
+    if args.env is not None:
+        print(format_env_report(run_env_bench(args.env, size=args.size, steps=args.frames)))
+        return 0
     result = run_bench(
         size=args.size,
         frames=args.frames,
@@ -355,6 +359,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--warmup-s", type=float, default=120.0)
     p.add_argument(
+        "--style",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="town styles, cycled over the towns (repeatable; default the five SUMO styles); "
+        "motorway and roundabout are highway-env scenes",
+    )
+    p.add_argument(
         "--workers",
         type=positive_int,
         default=os.cpu_count() or 1,
@@ -383,6 +395,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=positive_int, default=100, metavar="N")
     p.add_argument("--town", metavar="TOWN_DIR", help="a built town (default: a fresh downtown)")
     p.add_argument("--weather", default="ClearNoon", metavar="PRESET")
+    p.add_argument(
+        "--env",
+        choices=("town", "highway3d"),
+        help="time environment steps of simdata/Town-v0 or simdata/Highway3D-v0 instead (--frames steps)",
+    )
     p.set_defaults(func=_cmd_bench)
     return parser
 

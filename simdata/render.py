@@ -98,6 +98,8 @@ def _pyrender():
         raise RenderError(f"cannot import pyrender on {platform}: {err}; run `make setup`") from err
     if platform == "osmesa":
         _stabilise_osmesa_context_key()
+    else:
+        _share_egl_display()
     prenderer.MAX_N_LIGHTS = max(prenderer.MAX_N_LIGHTS, POINT_LIGHTS)
     _patch_gl(prenderer)
     # the shadow map covers only the view's surroundings, so 1024 texels is 0.16 m each;
@@ -167,6 +169,36 @@ def _fast_uniforms() -> None:
             gl.glUniform1f(loc, float(value))
 
     ShaderProgram.set_uniform = set_uniform
+
+
+def _share_egl_display() -> None:
+    """Every pyrender context on EGL uses the one default display, and pyrender terminates it
+    when any context is deleted, breaking all the others. Terminate it with the last one, so
+    several Renderers (several environments in one process) can live side by side."""
+    from pyrender.platforms import egl  # noqa: PLC0415
+
+    live = [0]
+    init = egl.EGLPlatform.init_context
+
+    def init_context(self):
+        init(self)
+        live[0] += 1
+
+    def delete_context(self):
+        from OpenGL.EGL import eglDestroyContext, eglTerminate  # noqa: PLC0415
+
+        if self._egl_display is None:
+            return
+        if self._egl_context is not None:
+            eglDestroyContext(self._egl_display, self._egl_context)
+            self._egl_context = None
+        live[0] -= 1
+        if live[0] <= 0:
+            eglTerminate(self._egl_display)
+        self._egl_display = None
+
+    egl.EGLPlatform.init_context = init_context
+    egl.EGLPlatform.delete_context = delete_context
 
 
 def _stabilise_osmesa_context_key() -> None:
@@ -701,6 +733,11 @@ class Renderer:
     def _render(self, snapshot, pose, light, seed, timings) -> Frame:
         pr = self._pr
         t0 = time.perf_counter()
+        if self._gl is None:
+            raise RenderError("this Renderer is closed")
+        # instance poses are uploaded below, before pyrender makes its context current: with
+        # several Renderers in one process, this one's context must be current first
+        self._gl._platform.make_current()
         self.scene.set_pose(self._camera_node, pose)
         eye = pose[:2, 3]
         fwd = -pose[:2, 2] / max(float(np.linalg.norm(pose[:2, 2])), 1e-9)

@@ -293,6 +293,59 @@ class Simulation:
         else:
             self._ego_still_s = 0.0
 
+    # -- driving the ego (what an agent's meta-actions do) ---------------------------------
+    def _require_ego(self) -> str:
+        self._require_open()
+        if self._ego is None or self._ego not in self._sumo.vehicle.getIDList():
+            raise RuntimeError("there is no ego vehicle in the simulation; call add_ego() first")
+        return self._ego
+
+    def ego_lane(self) -> tuple[int, int]:
+        """(the ego's lane counted from the right among the lanes cars may use, how many there are).
+
+        Inside a junction there is one lane."""
+        ego = self._require_ego()
+        road = self._sumo.vehicle.getRoadID(ego)
+        index = int(self._sumo.vehicle.getLaneIndex(ego))
+        lanes = self._car_lanes(road)
+        if index not in lanes:
+            return 0, 1
+        return lanes.index(index), len(lanes)
+
+    def _car_lanes(self, edge_id: str) -> list[int]:
+        edge = self.network.edges.get(edge_id)
+        if edge is None:
+            return []
+        return sorted(
+            self.network.lanes[lane].index
+            for lane in edge.lanes
+            if self.network.lanes[lane].allows("passenger")
+        )
+
+    def change_ego_lane(self, delta: int, duration_s: float = 2.0) -> bool:
+        """Ask the ego to move `delta` lanes to the left (+) or right (-); False if there is no such lane."""
+        ego = self._require_ego()
+        road = self._sumo.vehicle.getRoadID(ego)
+        lanes = self._car_lanes(road)  # none inside a junction: no lane changes there
+        index = int(self._sumo.vehicle.getLaneIndex(ego))
+        if index not in lanes:
+            return False
+        target = lanes.index(index) + delta
+        if not 0 <= target < len(lanes):
+            return False
+        self._sumo.vehicle.changeLane(ego, lanes[target], duration_s)
+        return True
+
+    def set_ego_speed(self, speed_mps: float) -> None:
+        """The speed the ego drives at from now on (SUMO still keeps it safe: it brakes for others)."""
+        ego = self._require_ego()
+        self._sumo.vehicle.setSpeed(ego, max(0.0, float(speed_mps)))
+
+    def ego_collided(self) -> bool:
+        """Whether the ego was in a collision in the last step."""
+        self._require_open()
+        return self._ego is not None and self._ego in self._sumo.simulation.getCollidingVehiclesIDList()
+
     # -- stepping --------------------------------------------------------------------------
     @property
     def time_s(self) -> float:
