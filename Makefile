@@ -10,6 +10,10 @@ PYOPENGL := 3.1.10
 
 TOWNS ?= 5
 SEED  ?= 0
+# town styles cycled over the towns (default: the five SUMO styles); e.g.
+# STYLES="downtown radial suburb boulevard oldtown motorway roundabout" with TOWNS=7
+STYLES ?=
+STYLE_ARGS := $(foreach s,$(STYLES),--style $(s))
 DATA  ?= data/cl
 RUN   ?= runs/stae-ssim-mse
 SEG_RUN ?= runs/segnet
@@ -23,6 +27,7 @@ SEG_ARGS ?=
 
 help:
 	@echo "make dataset TOWNS=5   build the CL dataset into $(DATA): towns, episodes, splits; then check it"
+	@echo "                       (STYLES=\"... motorway roundabout\" adds highway-env scenes)"
 	@echo "make view              an MP4 per town and an HTML page: $(DATA)/view/index.html"
 	@echo "make towns TOWNS=5     build only the SUMO towns into $(DATA)/towns"
 	@echo "make test              run the test suite (sets itself up)"
@@ -51,10 +56,10 @@ system-deps:
 	@bash tools/system-deps.sh
 
 towns: setup
-	$(BIN)/simdata towns --towns $(TOWNS) --seed $(SEED) --out $(DATA)/towns
+	$(BIN)/simdata towns --towns $(TOWNS) --seed $(SEED) --out $(DATA)/towns $(STYLE_ARGS)
 
 dataset: setup
-	$(BIN)/simdata generate --towns $(TOWNS) --seed $(SEED) --out $(DATA)
+	$(BIN)/simdata generate --towns $(TOWNS) --seed $(SEED) --out $(DATA) $(STYLE_ARGS)
 	$(BIN)/simdata check $(DATA) -q
 
 view: setup
@@ -80,6 +85,8 @@ bench: setup
 	$(BIN)/simdata bench --size 512x256 --frames 100
 	$(BIN)/simdata bench --size 1024x512 --frames 100
 	$(BIN)/driveguard bench --size 512x256
+	$(BIN)/simdata bench --env town --size 256x128 --frames 100
+	$(BIN)/simdata bench --env highway3d --size 256x128 --frames 30
 
 # STAE with SSIM-MSE on the dataset `make dataset` wrote; reruns continue the run.
 train: setup

@@ -93,11 +93,14 @@ def town_map(root: Path, town: str, episodes: list[EpisodeRef], size_px: int = 4
         xmin, ymin, xmax, ymax = net.bounds
     scale = (size_px - 20) / max(xmax - xmin, ymax - ymin, 1.0)
     img = np.full((size_px, size_px, 3), (235, 240, 230), np.uint8)
+    # centred: a motorway is a long thin town
+    ox = (size_px - (xmax - xmin) * scale) / 2.0
+    oy = (size_px - (ymax - ymin) * scale) / 2.0
 
     def px(points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=np.float64)[:, :2]
         return np.column_stack(
-            [10 + (p[:, 0] - xmin) * scale, size_px - 10 - (p[:, 1] - ymin) * scale]
+            [ox + (p[:, 0] - xmin) * scale, size_px - oy - (p[:, 1] - ymin) * scale]
         ).astype(np.int32)
 
     for shape, width in walks:
