@@ -89,8 +89,8 @@ def test_meta_actions_drive_the_sumo_ego(town_env):
     assert speeds["FASTER"] > speeds["SLOWER"] + 2.0
 
 
-def test_a_hundred_resets_keep_memory_flat(towns_dir):
-    env = gym.make("simdata/Town-v0", town=towns_dir / "town05", size=SIZE, warmup_s=0.0)
+def _rss_growth_mb(env) -> float:
+    """RSS growth over resets 10..99 (each followed by a step), after 10 resets to settle caches."""
     try:
         for seed in range(10):
             env.reset(seed=seed)
@@ -98,24 +98,18 @@ def test_a_hundred_resets_keep_memory_flat(towns_dir):
         for seed in range(10, 100):
             env.reset(seed=seed)
             env.step(ACTIONS_BY_NAME["IDLE"])
-        grown = _rss_mb() - before
+        return _rss_mb() - before
     finally:
         env.close()
-    assert grown < 40.0, f"RSS grew {grown:.1f} MB over 90 resets"
 
 
-def test_highway3d_resets_keep_memory_flat():
-    env = gym.make("simdata/Highway3D-v0", config=SMALL_HIGHWAY, size=SIZE)
-    try:
-        for seed in range(10):
-            env.reset(seed=seed)
-        before = _rss_mb()
-        for seed in range(10, 100):
-            env.reset(seed=seed)
-        grown = _rss_mb() - before
-    finally:
-        env.close()
-    assert grown < 40.0, f"RSS grew {grown:.1f} MB over 90 resets"
+def test_a_hundred_resets_keep_memory_flat(towns_dir):
+    town = gym.make("simdata/Town-v0", town=towns_dir / "town05", size=SIZE, warmup_s=0.0)
+    grown = _rss_growth_mb(town)
+    assert grown < 40.0, f"Town-v0: RSS grew {grown:.1f} MB over 90 resets"
+    highway = gym.make("simdata/Highway3D-v0", config=SMALL_HIGHWAY, size=SIZE)
+    grown = _rss_growth_mb(highway)
+    assert grown < 40.0, f"Highway3D-v0: RSS grew {grown:.1f} MB over 90 resets"
 
 
 def test_close_releases_the_simulation_for_the_next_env(towns_dir):
