@@ -140,6 +140,7 @@ def evaluate(
     )
     _write_csv(out_dir / "results.csv", results)
     (out_dir / "table.md").write_text(_table(report), encoding="utf-8")
+    (out_dir / "findings.md").write_text(findings(report), encoding="utf-8")
     header = _header(["clean", "attacked", *shown[1:]])
     cv2.imwrite(str(out_dir / "grid.png"), np.vstack([header, *grid_rows])[:, :, ::-1])
     plots.plot_levels(results, LEVELS, out_dir / "levels.png")
@@ -257,4 +258,87 @@ def _table(report: dict[str, Any]) -> str:
                 f"| {m} | {r['mse']:.4f} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['pixel_accuracy']:.4f} | "
                 f"{r['miou']:.4f} |"
             )
+    return "\n".join(lines) + "\n"
+
+
+# lower is better for MSE only
+HIGHER_IS_BETTER = {"mse": False, "psnr": True, "ssim": True, "pixel_accuracy": True, "miou": True}
+
+
+def _better(a: float, b: float, metric: str) -> bool:
+    return a < b if not HIGHER_IS_BETTER[metric] else a > b
+
+
+def findings(report: dict[str, Any]) -> str:
+    """The paper's four findings, each checked against this evaluation's numbers."""
+    mean = report["mean_levels_1_4"]
+    per_level = report["per_level"]
+    lines = ["# The paper's findings on this data", ""]
+
+    def missing(*names: str) -> list[str]:
+        return [n for n in names if n not in mean]
+
+    def verdict(ok: bool) -> str:
+        return "**holds**" if ok else "**does not hold**"
+
+    # 1. skip connections beat the plain autoencoder
+    if not missing("AE(MSE)", "SCAE(MSE)"):
+        wins = [k for k in METRICS if _better(mean["SCAE(MSE)"][k], mean["AE(MSE)"][k], k)]
+        lines.append(
+            f"1. Skip connections beat the plain AE (SCAE(MSE) vs AE(MSE), mean of levels 1-4): "
+            f"{verdict(len(wins) == len(METRICS))}; SCAE is better on {len(wins)} of {len(METRICS)} "
+            f"metrics ({', '.join(wins) or 'none'}); PSNR {mean['SCAE(MSE)']['psnr']:.2f} vs "
+            f"{mean['AE(MSE)']['psnr']:.2f} dB, mIoU {mean['SCAE(MSE)']['miou']:.4f} vs "
+            f"{mean['AE(MSE)']['miou']:.4f}."
+        )
+    else:
+        lines.append(
+            f"1. Skip connections vs plain AE: not measured ({', '.join(missing('AE(MSE)', 'SCAE(MSE)'))} "
+            "not evaluated)."
+        )
+    # 2. SSIM-MSE beats either loss alone under strong attack (levels 3-4), on segmentation
+    names = ("SCAE(SSIM-MSE)", "SCAE(MSE)", "SCAE(SSIM)")
+    if not missing(*names):
+        strong = {
+            n: {k: float(np.mean([per_level[n][lv][k] for lv in (3, 4)])) for k in ("pixel_accuracy", "miou")}
+            for n in names
+        }
+        ok = all(_better(strong[names[0]][k], strong[n][k], k) for n in names[1:] for k in strong[names[0]])
+        lines.append(
+            "2. SSIM-MSE beats MSE and SSIM alone under strong attack (levels 3-4, segmentation): "
+            f"{verdict(ok)}; "
+            + "; ".join(
+                f"{n} pixel accuracy {strong[n]['pixel_accuracy']:.4f}, mIoU {strong[n]['miou']:.4f}"
+                for n in names
+            )
+            + "."
+        )
+    else:
+        lines.append(f"2. Loss functions: not measured ({', '.join(missing(*names))} not evaluated).")
+    # 3. STAE is best on every metric
+    stae = "STAE(SSIM-MSE)"
+    if stae in mean:
+        others = [m for m in report["methods"] if m != stae]
+        lost = {k: [m for m in others if not _better(mean[stae][k], mean[m][k], k)] for k in METRICS}
+        ok = not any(lost.values())
+        detail = "; ".join(f"{k}: behind {', '.join(v)}" for k, v in lost.items() if v) or "best on all"
+        lines.append(
+            f"3. STAE(SSIM-MSE) is best on every metric (mean of levels 1-4): {verdict(ok)}; {detail}."
+        )
+        clean = per_level["unguarded"][0]
+        pa = (
+            mean[stae]["pixel_accuracy"] / clean["pixel_accuracy"]
+            if clean["pixel_accuracy"]
+            else float("nan")
+        )
+        iou = mean[stae]["miou"] / clean["miou"] if clean["miou"] else float("nan")
+        lines.append(
+            f"4. Segmentation on restored frames comes close to clean (the paper: within 5-6%): "
+            f"STAE(SSIM-MSE) reaches {100 * pa:.1f}% of clean pixel accuracy "
+            f"({mean[stae]['pixel_accuracy']:.4f} of {clean['pixel_accuracy']:.4f}) and {100 * iou:.1f}% of "
+            f"clean mIoU ({mean[stae]['miou']:.4f} of {clean['miou']:.4f}); "
+            f"goal >= 95% of clean pixel accuracy: {verdict(pa >= 0.95)}."
+        )
+    else:
+        lines.append("3-4. STAE: not measured (STAE(SSIM-MSE) not evaluated).")
     return "\n".join(lines) + "\n"

@@ -68,6 +68,7 @@ def test_eval_writes_the_table_json_csv_and_grid(runs):
     grid = cv2.imread(str(root / "results" / "grid.png"))
     # a header, five levels and the blank-region row; clean, attacked, median and STAE columns
     assert grid.shape == (20 + 6 * 2 * 128, 4 * 256, 3)
+    assert "STAE(SSIM-MSE) is best on every metric" in (root / "results" / "findings.md").read_text()
     plot = cv2.imread(str(root / "results" / "levels.png"))
     assert plot is not None and plot.shape[1] > 600 and plot.std() > 10
 
@@ -90,3 +91,34 @@ def test_eval_names_missing_checkpoints(runs, tmp_path, capsys):
     assert "holds no checkpoint" in capsys.readouterr().err
     assert main([*args[:3], "--seg", str(root / "stae"), "--out", str(tmp_path / "r")]) == 2
     assert "not a segmentation model" in capsys.readouterr().err
+
+
+def test_findings_check_the_papers_claims_against_the_numbers():
+    from driveguard.evaluate import LEVELS, METRICS, findings
+
+    def row(q: float) -> dict:
+        # one quality knob q: higher is better on every metric (MSE falls)
+        return {"mse": 0.1 / q, "psnr": 10 * q, "ssim": 0.1 * q, "pixel_accuracy": 0.1 * q, "miou": 0.05 * q}
+
+    quality = {
+        "unguarded": 1,
+        "median": 2,
+        "AE(MSE)": 3,
+        "SCAE(MSE)": 4,
+        "SCAE(SSIM)": 5,
+        "SCAE(SSIM-MSE)": 6,
+    }
+    quality["STAE(SSIM-MSE)"] = 7
+    per_level = {m: {lv: row(q) for lv in LEVELS} for m, q in quality.items()}
+    per_level["unguarded"][0] = row(7.2)  # clean frames
+    mean = {m: {k: per_level[m][1][k] for k in METRICS} for m in quality}
+    text = findings({"methods": list(quality), "per_level": per_level, "mean_levels_1_4": mean})
+    lines = text.splitlines()
+    assert "**holds**; SCAE is better on 5 of 5" in lines[2]
+    assert "**holds**" in lines[3] and "**holds**" in lines[4] and "best on all" in lines[4]
+    assert "97.2% of clean pixel accuracy" in lines[5] and "**holds**" in lines[5]
+    # make the median filter win on mIoU: STAE is then not best on every metric
+    mean["median"]["miou"] = 1.0
+    assert "miou: behind median" in findings(
+        {"methods": list(quality), "per_level": per_level, "mean_levels_1_4": mean}
+    )
