@@ -11,9 +11,8 @@ from typing import Any
 
 from simdata.camera import Camera
 from simdata.dataset import EpisodeWriter
-from simdata.episode import load_world
+from simdata.episode import load_world, open_traffic
 from simdata.towns import build_town, plan_towns
-from simdata.traffic import Simulation
 from simdata.weather import lighting, preset
 
 STAGES = ("sim", "scene", "labels_depth", "rgb", "weather", "png")
@@ -42,7 +41,7 @@ def run_bench(
         light = lighting(preset(weather))
         per_frame: dict[str, list[float]] = {stage: [] for stage in STAGES}
         with (
-            Simulation(town_dir, seed=1, warmup_s=60.0) as sim,
+            open_traffic(Path(town_dir), info, 1, 0.1, 60.0) as sim,
             Renderer(world, atlas, camera) as renderer,
             EpisodeWriter(tmp / "episode") as writer,
         ):

@@ -10,8 +10,7 @@ import numpy as np
 from simdata.camera import Camera
 from simdata.classes import colorize
 from simdata.dataset import _write_png
-from simdata.episode import load_world
-from simdata.traffic import Simulation
+from simdata.episode import load_world, open_traffic
 from simdata.weather import PRESETS, lighting, preset
 
 
@@ -49,7 +48,7 @@ def render_gallery(
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     with (
-        Simulation(town_dir, seed=seed, warmup_s=warmup_s) as sim,
+        open_traffic(Path(town_dir), info, seed, 0.1, warmup_s) as sim,
         Renderer(world, atlas, camera) as renderer,
     ):
         sim.add_ego()
