@@ -122,11 +122,12 @@ def test_close_releases_the_simulation_for_the_next_env(towns_dir):
 
 def test_two_camera_environments_live_side_by_side():
     # one process, two GL contexts: closing one must leave the other drawing
-    a = gym.make("simdata/Highway3D-v0", config=SMALL_HIGHWAY, size=SIZE)
+    a = gym.make("simdata/Highway3D-v0", config=SMALL_HIGHWAY, size=SIZE, render_mode="rgb_array")
     b = gym.make("simdata/Highway3D-v0", config=SMALL_HIGHWAY, size=SIZE)
     try:
         first, _ = a.reset(seed=1)
         b.reset(seed=1)
+        assert np.array_equal(a.render(), first["rgb"]) and b.render() is None
         a.close()
         again, _ = b.reset(seed=1)
         assert _same(first, again)
