@@ -36,7 +36,7 @@ help:
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
 	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); about 15 min on 2 cores"
 	@echo "make eval              segmentation model (if missing), then every method on the test town -> $(RESULTS)"
-	@echo "make paper             the paper's 5 configurations + segmentation + evaluation (~75 min; resumable)"
+	@echo "make paper             the paper's 5 configurations + segmentation + evaluation (~70 min; resumable)"
 	@echo "make setup             build the environment only"
 
 setup: $(STAMP) system-deps
@@ -69,8 +69,8 @@ view: setup
 # Every step resumes, so an interrupted `make paper` continues where it stopped.
 PAPER_RUNS := ae:mse scae:mse scae:ssim scae:ssim-mse stae:ssim-mse
 paper: setup
-	@echo "make paper: 5 restorers (~12 min each at 10 epochs), the segmentation model (~5 min)" \
-	  "and the evaluation (~5 min): about 75 minutes on 2 cores."
+	@echo "make paper: 5 restorers (10-14 min each at 10 epochs), the segmentation model (~5 min)" \
+	  "and the evaluation (~5 min): about 70 minutes on 2 cores."
 	@for spec in $(PAPER_RUNS); do \
 	  model=$${spec%%:*}; loss=$${spec#*:}; run=runs/paper/$$model-$$loss; \
 	  $(BIN)/driveguard train --data $(DATA) --model $$model --loss $$loss --out $$run -q $(TRAIN_ARGS) \
