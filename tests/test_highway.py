@@ -87,16 +87,22 @@ def test_unknown_scenarios_and_config_keys_are_refused():
         highway.make_env("highway", {"lanes": 3})
 
 
-def test_a_roundabout_town_records_episodes_in_the_dataset_format(tmp_path):
+@pytest.fixture(scope="module")
+def roundabout_town(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scenes")
+    specs = plan_towns(1, seed=0, styles=["roundabout"])
+    build_towns(specs, root / "towns")
+    return root / "towns" / specs[0].id
+
+
+def test_a_roundabout_town_records_episodes_in_the_dataset_format(roundabout_town, tmp_path):
     import json
 
-    specs = plan_towns(1, seed=0, styles=["roundabout"])
-    build_towns(specs, tmp_path / "towns")
-    town = tmp_path / "towns" / specs[0].id
+    town = roundabout_town
     assert (town / highway.LANES_FILE).is_file() and not (town / "net.net.xml").exists()
     world = load_world(town)
     assert world[2]["highway_env"]["env_id"] == "roundabout-v1" and world[0].triangle_count() > 1000
-    out = tmp_path / "episodes" / specs[0].id / "ep000"
+    out = tmp_path / "episodes" / town.name / "ep000"
     config = RecordConfig(frames=3, width=128, height=64, weather="ClearNoon", warmup_s=1.0)
     record_episode(town, out, config, world=world)
     meta = json.loads((out / "episode.json").read_text())
@@ -106,3 +112,13 @@ def test_a_roundabout_town_records_episodes_in_the_dataset_format(tmp_path):
     assert frames[0]["ego"]["center"] != frames[-1]["ego"]["center"]
     labels = read_png(out / "labels" / "000000.png")
     assert {classes.ID["Road"], classes.ID["Terrain"], classes.ID["Sky"]} <= set(np.unique(labels).tolist())
+
+
+def test_bench_and_gallery_run_on_a_highway_town(roundabout_town, tmp_path):
+    from simdata.bench import run_bench
+    from simdata.gallery import render_gallery
+
+    result = run_bench(size=(64, 32), frames=2, town_dir=roundabout_town, warmup_frames=0)
+    assert result["town"] == "roundabout" and result["fps_sim_render"] > 0
+    (path,) = render_gallery(roundabout_town, tmp_path, size=(64, 32), presets=["ClearNoon"])
+    assert read_png(path).shape == (32, 64 * 3, 3)  # RGB | labels | depth
