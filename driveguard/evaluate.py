@@ -80,6 +80,12 @@ def evaluate(
     dev = pick_device(device)
     segnet = load_segnet(seg_run, dev)
     restorers = [_load_restorer(Path(r), dev) for r in runs]
+    names = [name for name, _ in restorers]
+    # two runs of one configuration (e.g. 10 and 30 epochs) are told apart by their folder
+    restorers = [
+        (f"{name} [{Path(run).name}]" if names.count(name) > 1 else name, model)
+        for run, (name, model) in zip(runs, restorers)
+    ]
     # filter parameters from the val town, at a middle level
     val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1, limit=6)
     val_samples = [

@@ -84,6 +84,22 @@ def test_eval_refuses_a_dataset_without_a_test_split(runs, tmp_path, capsys):
     assert "'test'" in err and "no episodes" in err
 
 
+def test_two_runs_of_one_configuration_are_told_apart(runs, tmp_path):
+    import shutil
+
+    root, data = runs
+    shutil.copytree(root / "stae", tmp_path / "stae-long")
+    report = evaluate(
+        str(data),
+        [str(root / "stae"), str(tmp_path / "stae-long")],
+        str(root / "seg"),
+        str(tmp_path / "r"),
+        frames=1,
+        device="cpu",
+    )
+    assert report["methods"][-2:] == ["STAE(SSIM-MSE) [stae]", "STAE(SSIM-MSE) [stae-long]"]
+
+
 def test_eval_names_missing_checkpoints(runs, tmp_path, capsys):
     root, data = runs
     args = ["eval", "--data", str(data), "--seg", str(root / "seg"), "--out", str(tmp_path / "r")]
