@@ -10,6 +10,7 @@ matplotlib.use("Agg")  # files only; no display is needed or wanted
 import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
 
 PANELS = (
+    ("mse", "MSE (log scale)"),
     ("psnr", "PSNR [dB]"),
     ("ssim", "SSIM"),
     ("pixel_accuracy", "pixel accuracy"),
@@ -19,14 +20,17 @@ PANELS = (
 
 def plot_levels(results: dict[str, dict[int, dict[str, float]]], levels, path: Path) -> None:
     """Each metric against the attack level, one line per method (the paper's Fig. of segmentation)."""
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(4.0 * len(PANELS), 3.4), constrained_layout=True)
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(3.6 * len(PANELS), 3.4), constrained_layout=True)
     for ax, (key, title) in zip(axes, PANELS):
         for method, per_level in results.items():
             # the classic filters dashed, the trained models solid and thicker
             learned = "(" in method
             # a perfect frame has infinite PSNR (the table caps it at 100 dB): leave it out
             values = [per_level[lv][key] for lv in levels]
-            values = [float("nan") if key == "psnr" and v >= 100.0 else v for v in values]
+            values = [
+                float("nan") if (key == "psnr" and v >= 100.0) or (key == "mse" and v <= 0) else v
+                for v in values
+            ]
             ax.plot(
                 list(levels),
                 values,
@@ -37,6 +41,8 @@ def plot_levels(results: dict[str, dict[int, dict[str, float]]], levels, path: P
                 label=method,
             )
         ax.set_title(title)
+        if key == "mse":
+            ax.set_yscale("log")
         ax.set_xlabel("attack level")
         ax.set_xticks(list(levels))
         ax.grid(alpha=0.3)
