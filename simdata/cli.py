@@ -41,8 +41,12 @@ def non_negative_int(text: str) -> int:
 
 
 def _cmd_styles(args: argparse.Namespace) -> int:
-    for number, (name, recipe) in enumerate(styles().items(), start=1):
-        print(f"town{number:02d}  {name:10s} {recipe.network.generator:7s} {recipe.description}")
+    from simdata.recipe import STYLE_ORDER  # noqa: PLC0415
+
+    for name, recipe in styles().items():
+        # the five SUMO styles give town01..town05; the others are only built when asked for by --style
+        town = f"town{STYLE_ORDER.index(name) + 1:02d}" if name in STYLE_ORDER else "--style"
+        print(f"{town:8s} {name:10s} {recipe.network.generator:7s} {recipe.description}")
     return 0
 
 

@@ -61,4 +61,6 @@ def test_builds_towns_and_prints_their_numbers(tmp_path, capsys):
 def test_styles_lists_the_registry(capsys):
     assert main(["styles"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("town01  downtown") and len(lines) >= 5
+    assert lines[0].split()[:3] == ["town01", "downtown", "grid"] and len(lines) >= 7
+    # highway-env scenes get no town number: town06 is downtown again, with a new seed
+    assert lines[5].split()[:3] == ["--style", "motorway", "highway"]
