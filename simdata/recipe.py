@@ -180,6 +180,7 @@ class PlainLayout:
 # highway-env's scenarios by simdata's names, and their current environment ids
 HIGHWAY_SCENARIOS = {
     "highway": "highway-v0",
+    "highway-fast": "highway-fast-v0",  # highway-env's cheaper variant for RL training
     "merge": "merge-v1",
     "roundabout": "roundabout-v1",
     "intersection": "intersection-v2",

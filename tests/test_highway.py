@@ -81,7 +81,9 @@ def test_the_highway_renders_with_exact_classes_and_vehicles_on_their_pixels(mot
 
 
 def test_unknown_scenarios_and_config_keys_are_refused():
-    with pytest.raises(ValueError, match="unknown highway-env scenario 'autobahn'; valid: highway, merge"):
+    with pytest.raises(
+        ValueError, match="unknown highway-env scenario 'autobahn'; valid: highway, highway-fast, merge"
+    ):
         highway.make_env("autobahn")
     with pytest.raises(ValueError, match=r"no config key\(s\) \['lanes'\]"):
         highway.make_env("highway", {"lanes": 3})

@@ -22,7 +22,9 @@ def test_registry_has_five_distinct_styles_in_order():
 
 
 def test_highway_layouts_refuse_unknown_scenarios_and_bad_numbers():
-    with pytest.raises(ValueError, match="unknown highway-env scenario 'autobahn'.*highway, merge"):
+    with pytest.raises(
+        ValueError, match="unknown highway-env scenario 'autobahn'.*highway, highway-fast, merge"
+    ):
         recipe.HighwayLayout(scenario="autobahn")
     with pytest.raises(ValueError, match="lanes_count must be >= 0"):
         recipe.HighwayLayout(lanes_count=-1)
