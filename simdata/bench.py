@@ -97,11 +97,13 @@ def format_report(result: dict[str, Any]) -> str:
 ENVS = ("town", "highway3d")
 
 
-def run_env_bench(env: str = "town", size: tuple[int, int] = (256, 128), steps: int = 50) -> dict[str, Any]:
-    """Steps per second of simdata/Town-v0 or simdata/Highway3D-v0 with the camera at `size`.
+def run_env_bench(
+    env: str = "town", size: tuple[int, int] = (256, 128), steps: int = 50, scenario: str = "highway"
+) -> dict[str, Any]:
+    """Steps per second of simdata/Town-v0 or simdata/Highway3D-v0 (on `scenario`) with the camera at `size`.
 
-    Resets are not timed. For Highway3D the same steps of bare highway-v0 (no camera) are
-    timed too, so the camera's share shows.
+    Resets are not timed. For Highway3D the same steps of the bare highway-env scenario (no
+    camera) are timed too, so the camera's share shows.
     """
     import gymnasium as gym  # noqa: PLC0415
 
@@ -138,10 +140,11 @@ def run_env_bench(env: str = "town", size: tuple[int, int] = (256, 128), steps: 
             per_step = timed(lambda: gym.make("simdata/Town-v0", town=Path(tmp) / spec.id, size=size))
             result["town"] = spec.recipe.name
         else:
-            per_step = timed(lambda: gym.make("simdata/Highway3D-v0", size=size))
+            per_step = timed(lambda: gym.make("simdata/Highway3D-v0", scenario=scenario, size=size))
             from simdata.highway import make_env  # noqa: PLC0415
 
-            bare = timed(lambda: make_env("highway"))
+            bare = timed(lambda: make_env(scenario))
+            result["scenario"] = scenario
             result["highway_env_alone_steps_per_s"] = round(1.0 / statistics.median(bare), 2)
     result["platform"] = select_platform()
     result["median_ms"] = round(1000 * statistics.median(per_step), 1)
@@ -157,5 +160,5 @@ def format_env_report(result: dict[str, Any]) -> str:
         f"{r['steps_per_s']} steps/s (median step {r['median_ms']} ms; mean {r['mean_steps_per_s']})"
     )
     if "highway_env_alone_steps_per_s" in result:
-        line += f"; highway-v0 without the camera {result['highway_env_alone_steps_per_s']} steps/s"
+        line += f"; {r['scenario']} without the camera {r['highway_env_alone_steps_per_s']} steps/s"
     return line + "\n" + json.dumps(result, sort_keys=True)

@@ -229,7 +229,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from simdata.bench import format_env_report, format_report, run_bench, run_env_bench  # noqa: PLC0415
 
     if args.env is not None:
-        print(format_env_report(run_env_bench(args.env, size=args.size, steps=args.frames)))
+        result = run_env_bench(args.env, size=args.size, steps=args.frames, scenario=args.scenario)
+        print(format_env_report(result))
         return 0
     result = run_bench(
         size=args.size,
@@ -403,6 +404,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--env",
         choices=("town", "highway3d"),
         help="time environment steps of simdata/Town-v0 or simdata/Highway3D-v0 instead (--frames steps)",
+    )
+    p.add_argument(
+        "--scenario",
+        default="highway",
+        metavar="NAME",
+        help="the highway-env scenario of --env highway3d (default highway; e.g. highway-fast)",
     )
     p.set_defaults(func=_cmd_bench)
     return parser

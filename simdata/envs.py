@@ -71,11 +71,19 @@ def _observation(frame, camera: Camera) -> dict[str, np.ndarray]:
 
 
 def _check_action(space: spaces.Space, action) -> None:
-    if not space.contains(action if not isinstance(action, int | np.integer) else np.int64(action)):
+    if not space.contains(action):
         raise ValueError(
             f"action {action!r} is outside the action space {space}; "
             f"the meta-actions are {', '.join(f'{k}={v}' for k, v in ACTIONS.items())}"
         )
+
+
+def _ego_view(renderer, camera: Camera, snap, light, seed: int, last):
+    """The frame from the ego's camera; `last` again when the ego has gone (collision, road end)."""
+    e = snap.ego
+    if e is None:
+        return last
+    return renderer.render(snap, camera.pose(e.center[0], e.center[1], e.yaw_rad), light, seed=seed)
 
 
 def cache_dir() -> Path:
@@ -186,10 +194,10 @@ class TownEnv(gym.Env):
         self._steps += 1
         collided = self._sim.ego_collided()
         terminated = collided or snap.ego is None
-        if snap.ego is None:
-            reward = COLLISION_REWARD if collided else 0.0
-        elif collided:
+        if collided:
             reward = COLLISION_REWARD
+        elif snap.ego is None:
+            reward = 0.0
         else:
             reward = float(np.clip(snap.ego.speed_mps / self.target_speeds[-1], 0.0, 1.0))
         truncated = (snap.time_s - self._t0) >= self.duration_s - 1e-9
@@ -211,17 +219,13 @@ class TownEnv(gym.Env):
 
     # -- helpers -------------------------------------------------------------------------
     def _observe(self, snap) -> dict[str, np.ndarray]:
-        if snap.ego is None:
-            # the ego has gone (collision removal, or the end of the road): keep the last view
-            return _observation(self._frame, self.camera)
         if self._renderer is None:
             from simdata.render import Renderer  # noqa: PLC0415
 
             world, atlas, _ = self._world
             self._renderer = Renderer(world, atlas, self.camera)
-        e = snap.ego
-        pose = self.camera.pose(e.center[0], e.center[1], e.yaw_rad)
-        self._frame = self._renderer.render(snap, pose, self.light, seed=self._seed * 100003 + self._steps)
+        seed = self._seed * 100003 + self._steps
+        self._frame = _ego_view(self._renderer, self.camera, snap, self.light, seed, self._frame)
         return _observation(self._frame, self.camera)
 
     def _info(self, snap, collided: bool) -> dict[str, Any]:
@@ -293,11 +297,8 @@ class Camera3D(gym.Wrapper):
     def _observe(self) -> dict[str, np.ndarray]:
         u = self.env.unwrapped
         snap = highway.snapshot(self.env, self._ids, float(getattr(u, "time", 0.0)))
-        e = snap.ego
-        if e is None:
-            return _observation(self._frame, self.camera)
-        pose = self.camera.pose(e.center[0], e.center[1], e.yaw_rad)
-        self._frame = self._renderer.render(snap, pose, self.light, seed=self._seed * 100003 + self._steps)
+        seed = self._seed * 100003 + self._steps
+        self._frame = _ego_view(self._renderer, self.camera, snap, self.light, seed, self._frame)
         return _observation(self._frame, self.camera)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -329,9 +329,6 @@ class HighwayTraffic:
     def snapshot(self) -> Snapshot:
         return snapshot(self.env, self._ids, self._time)
 
-    def road(self):
-        return self.env.unwrapped.road
-
     def close(self) -> None:
         if self.env is not None:
             self.env.close()

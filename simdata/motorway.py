@@ -12,7 +12,7 @@ import math
 import numpy as np
 from shapely.geometry import LineString, Point, Polygon, box
 from shapely.geometry.polygon import orient
-from shapely.ops import unary_union
+from shapely.ops import substring, unary_union
 from shapely.prepared import prep
 
 from simdata.geometry import add_box, add_flat, polygons
@@ -50,14 +50,8 @@ def build_markings(parts: Parts, lanes: list[RoadLane]) -> None:
                 # split long lines so each piece is drawn with the tile it lies in
                 n = max(1, int(math.ceil(line.length / PIECE_M)))
                 for k in range(n):
-                    piece = _substring(line, k * line.length / n, (k + 1) * line.length / n)
+                    piece = substring(line, k * line.length / n, (k + 1) * line.length / n)
                     _paint(parts, piece.buffer(0.1, cap_style="flat"))
-
-
-def _substring(line: LineString, a: float, b: float) -> LineString:
-    from shapely.ops import substring  # noqa: PLC0415
-
-    return substring(line, a, b)
 
 
 def _rings(area) -> list[LineString]:
