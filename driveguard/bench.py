@@ -47,3 +47,76 @@ def format_report(result: dict) -> str:
     lines += [f"  {k:14s} {v:8.1f} frames/s" for k, v in result["frames_per_s"].items()]
     lines.append(json.dumps(result, sort_keys=True))
     return "\n".join(lines)
+
+
+def train_bench(
+    data: str,
+    *,
+    model: str = "stae",
+    crop: tuple[int, int] = (256, 128),
+    batch_size: int = 8,
+    steps: int = 30,
+    repeats: int = 3,
+    setups: tuple[tuple[int, str], ...] = ((0, "fp32"), (1, "fp32"), (0, "bf16")),
+) -> dict:
+    """Training images/s (samples made, forward, SSIM-MSE, backward, Adam) per (workers, precision).
+
+    Each repeat runs every setup once, in turn, so that their ratios come from one stretch
+    of time on a noisy machine; the median of the repeats is reported.
+    """
+    from driveguard.data import RestorationFrames  # noqa: PLC0415
+    from driveguard.losses import get_loss  # noqa: PLC0415
+    from driveguard.train import _StepSampler, _to_device, autocast_dtype, step_batches, train_step  # noqa: PLC0415
+
+    device = torch.device("cpu")
+    temporal = get_model(model).temporal
+    warm = 3
+    runs: dict[str, list[float]] = {}
+    for _ in range(repeats):
+        for workers, precision in setups:
+            # training after its first epoch: every frame it needs is decoded already
+            frames = RestorationFrames(data, "train", temporal=temporal, crop=crop, augment=True, cache=True)
+            for i in range(min(len(frames), (warm + steps) * batch_size * 2)):
+                episode, index = frames.items[i]
+                frames.cache.load(episode, index)
+                frames.cache.load(episode, index - 1) if temporal else None
+            torch.manual_seed(0)
+            net = get_model(model).to(memory_format=torch.channels_last).train()
+            optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+            scaler = torch.amp.GradScaler("cuda", enabled=False)
+            dtype = autocast_dtype(precision, device)
+            # the first frames in order: the ones whose decoded copies are cached
+            n = min(len(frames), (warm + steps) * batch_size * 2)
+            sampler = _StepSampler(0, 0, warm + steps, max(1, n // batch_size), n, batch_size)
+            started = None
+            for k, batch in enumerate(step_batches(frames, sampler, workers)):
+                if k == warm:  # worker start-up and first allocations are not timed
+                    started = time.perf_counter()
+                train_step(
+                    net, _to_device(batch, device), optimizer, scaler, get_loss("ssim-mse"), dtype, 1e-3
+                )
+            seconds = time.perf_counter() - started
+            runs.setdefault(f"workers={workers} {precision}", []).append(steps * batch_size / seconds)
+    result = {
+        "model": model,
+        "crop": f"{crop[0]}x{crop[1]}",
+        "batch_size": batch_size,
+        "threads": torch.get_num_threads(),
+        "images_per_s": {k: round(statistics.median(v), 1) for k, v in runs.items()},
+        "runs": {k: [round(x, 1) for x in v] for k, v in runs.items()},
+    }
+    base = next(iter(result["images_per_s"].values()))
+    result["speedup"] = {k: round(v / base, 2) for k, v in result["images_per_s"].items()}
+    return result
+
+
+def format_train_report(result: dict) -> str:
+    repeats = len(next(iter(result["runs"].values())))
+    lines = [
+        f"driveguard bench --train: {result['model']} at {result['crop']} crops, "
+        f"batch {result['batch_size']}, {result['threads']} threads (median of {repeats} runs)"
+    ]
+    for k, v in result["images_per_s"].items():
+        lines.append(f"  {k:18s} {v:6.1f} images/s  x{result['speedup'][k]:.2f}  runs {result['runs'][k]}")
+    lines.append(json.dumps(result, sort_keys=True))
+    return "\n".join(lines)

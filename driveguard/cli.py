@@ -25,9 +25,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         crop=args.crop,
         lr=args.lr,
+        schedule=args.schedule,
+        warmup=args.warmup,
+        attacks=args.attacks,
         seed=args.seed,
         val_frames=args.val_frames,
         device=args.device,
+        workers=args.workers,
+        precision=args.precision,
         cityscapes=args.cityscapes,
     )
     metrics = train(cfg, resume=args.resume, progress=not args.quiet)
@@ -51,6 +56,7 @@ def _cmd_train_seg(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         batch_size=args.batch_size,
         crop=args.crop,
+        lr=args.lr,
         seed=args.seed,
         device=args.device,
     )
@@ -70,8 +76,29 @@ def _cmd_train_seg(args: argparse.Namespace) -> int:
 def _cmd_eval(args: argparse.Namespace) -> int:
     from driveguard.evaluate import evaluate  # noqa: PLC0415
 
-    evaluate(args.data, args.runs, args.seg, args.out, frames=args.frames, device=args.device)
+    evaluate(
+        args.data,
+        args.runs,
+        args.seg,
+        args.out,
+        frames=args.frames,
+        device=args.device,
+        attacks=args.attacks,
+        cross_profile=args.cross_profile,
+    )
     print((Path(args.out) / "table.md").read_text(encoding="utf-8").split("\n## ")[0])
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from driveguard.calibrate import calibrate, format_table  # noqa: PLC0415
+
+    rows = calibrate(args.data, frames=args.frames, progress=not args.quiet)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(rows, indent=1, default=float) + "\n", encoding="utf-8")
+    for average in ("levels 1-4", "levels 0-4"):
+        print(format_table(rows, average, top=args.top))
     return 0
 
 
@@ -87,8 +114,13 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from driveguard.bench import format_report, run_bench  # noqa: PLC0415
+    from driveguard.bench import format_report, format_train_report, run_bench, train_bench  # noqa: PLC0415
 
+    if args.train:
+        if not args.data:
+            raise ValueError("--train needs --data DIR: training images/s includes making samples from it")
+        print(format_train_report(train_bench(args.data, steps=args.steps, repeats=args.repeats)))
+        return 0
     print(format_report(run_bench(*args.size)))
     return 0
 
@@ -108,10 +140,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=0, metavar="N", help="stop after N steps (0: all epochs)")
     p.add_argument("--batch-size", type=positive_int, default=8)
     p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH")
-    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the schedule's)")
+    p.add_argument(
+        "--schedule",
+        default="cosine",
+        help="cosine: warm-up then cosine, peak 2e-3 (default); paper: constant 1e-4",
+    )
+    p.add_argument("--warmup", type=float, default=0.05, help="share of steps warming up (default 0.05)")
+    p.add_argument("--attacks", default="paper", help="attack profile: paper (default) or strong")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--val-frames", type=positive_int, default=24, metavar="N", help="val frames per level")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes making samples ahead of the step (0: none; default: the cores beyond 2, up to 4)",
+    )
+    p.add_argument(
+        "--precision", default="auto", help="auto (bf16 where the CPU has it, fp16 on CUDA), fp32 or bf16"
+    )
     p.add_argument(
         "--cityscapes", metavar="DIR", help="also train on a Cityscapes folder (leftImg8bit[_sequence])"
     )
@@ -125,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=0, metavar="N")
     p.add_argument("--batch-size", type=positive_int, default=8)
     p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH")
+    p.add_argument("--lr", type=float, default=3e-3, help="peak of the warm-up + cosine schedule")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
     p.add_argument("--resume", action="store_true")
@@ -137,12 +186,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="RESULTS_DIR")
     p.add_argument("--frames", type=positive_int, default=40, help="test frames per level (default 40)")
     p.add_argument("--device", default="auto")
+    p.add_argument(
+        "--attacks",
+        help="attack profile, paper or strong (default: the one the restorers were trained under)",
+    )
+    p.add_argument(
+        "--cross-profile",
+        action="store_true",
+        help="allow restorers trained under another profile than --attacks (or than each other)",
+    )
     p.set_defaults(func=_cmd_eval)
+    p = sub.add_parser(
+        "calibrate", help="rank readings of the paper's attack table by how close its filter rows come"
+    )
+    p.add_argument("--data", required=True, metavar="DIR")
+    p.add_argument("--frames", type=positive_int, default=16, help="val frames per level (default 16)")
+    p.add_argument("--top", type=positive_int, default=10, help="rows to print per ranking (default 10)")
+    p.add_argument("--out", metavar="FILE.json", help="also write every candidate's scores here")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_calibrate)
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("bench", help="restoration frames/s for every model and the filters")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
+    p.add_argument(
+        "--train", action="store_true", help="training images/s instead (STAE, 256x128 crops, batch 8)"
+    )
+    p.add_argument("--data", metavar="DIR", help="the dataset to make training samples from (with --train)")
+    p.add_argument("--steps", type=positive_int, default=30, help="timed steps per run (with --train)")
+    p.add_argument("--repeats", type=positive_int, default=3, help="runs per setup (with --train)")
     p.set_defaults(func=_cmd_bench)
     return parser
 

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
-from driveguard.degrade import LEVELS, degrade, degrade_pair, to_float
+from driveguard.degrade import DEFAULT_PROFILE, LEVELS, Profile, degrade, degrade_pair, get_profile, to_float
 from simdata.dataset import SPLITS, Dataset
 
 
@@ -66,6 +66,25 @@ def _tensor(img: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
 
 
+class FrameCache:
+    """Decoded frames kept in memory, so that each PNG is decoded once per run, not once per
+    use (a 512x256 RGB PNG takes about 3 ms to decode, as long as the rest of a sample).
+    About 0.4 MB per 512x256 RGB frame: 0.6 GB for the 1440 train frames of `make dataset`."""
+
+    def __init__(self, dataset: Dataset, layers: tuple[str, ...], enabled: bool = True) -> None:
+        self.dataset, self.layers, self.enabled = dataset, layers, enabled
+        self.frames: dict[tuple[str, int], dict[str, np.ndarray]] = {}
+
+    def load(self, episode, index: int) -> dict[str, np.ndarray]:
+        key = (episode.key, index)
+        frame = self.frames.get(key)
+        if frame is None:
+            frame = self.dataset.load_frame(episode, index, self.layers)
+            if self.enabled:
+                self.frames[key] = frame
+        return frame
+
+
 def load_split(root, split: str, first: int = 0, limit: int | None = None):
     """(dataset, [(episode, frame index)], (W, H)) of a split, raising when it has no episodes.
 
@@ -101,12 +120,20 @@ class _Frames(TorchDataset):
     """Shared sampling: load frames, augment them alike, attack them, make tensors."""
 
     def __init__(
-        self, *, temporal: bool, crop, level, augment: bool, seed: int, size: tuple[int, int]
+        self,
+        *,
+        temporal: bool,
+        crop,
+        level,
+        augment: bool,
+        seed: int,
+        size: tuple[int, int],
+        attacks: str | Profile = DEFAULT_PROFILE,
     ) -> None:
         if level is not None and level not in LEVELS:
             raise ValueError(f"level must be one of {LEVELS}, got {level!r}")
         check_crop(crop, size)
-        self.size = size
+        self.size, self.attacks = size, get_profile(attacks)
         self.temporal, self.crop, self.level, self.augment = temporal, crop, level, augment
         self.seed, self.epoch, self.aug = seed, 0, Augment()
 
@@ -138,10 +165,10 @@ class _Frames(TorchDataset):
         )
         sample = {"clean": _tensor(frames[0]), "level": torch.tensor(level)}
         if self.temporal:
-            previous, current, _ = degrade_pair(frames[1], frames[0], level, rng)
+            previous, current, _ = degrade_pair(frames[1], frames[0], level, rng, self.attacks)
             sample["previous"] = _tensor(previous)
         else:
-            current, _ = degrade(frames[0], level, rng)
+            current, _ = degrade(frames[0], level, rng, self.attacks)
         sample["degraded"] = _tensor(current)
         return sample
 
@@ -159,6 +186,8 @@ class RestorationFrames(_Frames):
         augment: apply the training augmentation.
         seed: base seed of every random draw.
         limit: keep an evenly spaced subset of about this many frames (to evaluate on a subset).
+        attacks: the attack profile (paper or strong; see driveguard.degrade).
+        cache: keep decoded frames in memory (for training, which visits each one per epoch).
     """
 
     def __init__(
@@ -172,18 +201,23 @@ class RestorationFrames(_Frames):
         augment: bool = False,
         seed: int = 0,
         limit: int | None = None,
+        attacks: str | Profile = DEFAULT_PROFILE,
+        cache: bool = False,
     ) -> None:
         self.dataset, self.items, size = load_split(root, split, first=1 if temporal else 0, limit=limit)
-        super().__init__(temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size)
+        self.cache = FrameCache(self.dataset, ("rgb",), enabled=cache)
+        super().__init__(
+            temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size, attacks=attacks
+        )
 
     def __len__(self) -> int:
         return len(self.items)
 
     def _load(self, index: int) -> list[np.ndarray]:
         episode, i = self.items[index]
-        frames = [to_float(self.dataset.load_frame(episode, i)["rgb"])]
+        frames = [to_float(self.cache.load(episode, i)["rgb"])]
         if self.temporal:
-            frames.append(to_float(self.dataset.load_frame(episode, i - 1)["rgb"]))
+            frames.append(to_float(self.cache.load(episode, i - 1)["rgb"]))
         return frames
 
 
@@ -212,6 +246,7 @@ class CityscapesFrames(_Frames):
         augment: bool = False,
         seed: int = 0,
         size: tuple[int, int] = (512, 256),
+        attacks: str | Profile = DEFAULT_PROFILE,
     ) -> None:
         from pathlib import Path  # noqa: PLC0415
 
@@ -224,7 +259,9 @@ class CityscapesFrames(_Frames):
                 f"{root} has no leftImg8bit_sequence/{split} or leftImg8bit/{split} folder; "
                 "point --cityscapes at the folder that holds them"
             )
-        super().__init__(temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size)
+        super().__init__(
+            temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size, attacks=attacks
+        )
         self.paths = sorted(folder.glob("*/*_leftImg8bit.png"))
         if not self.paths:
             raise ValueError(f"no *_leftImg8bit.png images under {folder}")
@@ -258,10 +295,11 @@ class Joined(TorchDataset):
     """Several sample sources as one (our towns and Cityscapes); set_epoch reaches them all."""
 
     def __init__(self, parts: list[_Frames]) -> None:
-        self.parts = parts
+        self.parts, self.epoch = parts, 0
         self.offsets = np.cumsum([0] + [len(p) for p in parts])
 
     def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
         for part in self.parts:
             part.set_epoch(epoch)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -19,12 +20,12 @@ import torch
 
 from driveguard import plots
 from driveguard.data import RestorationFrames
-from driveguard.degrade import Attack
+from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
 from driveguard.filters import FILTERS, choose_parameters, get_filter
 from driveguard.metrics import Confusion, image_metrics, relative_drop
 from driveguard.models import get_model
 from driveguard.segment import load_segnet, predict
-from driveguard.train import BEST, LAST, pick_device
+from driveguard.train import BEST, LAST, config_from_checkpoint, pick_device
 from simdata.classes import colorize
 
 LEVELS = (0, 1, 2, 3, 4)
@@ -42,8 +43,6 @@ PAPER_TABLE2 = {
     "bilateral": (0.027107959, 25.35342745, 0.488412969, 0.545451794, 0.199243602),
     "median": (0.002277899, 28.1580106, 0.747806808, 0.5278731, 0.248135077),
 }
-# the blank-region picture: an attack of blanks only, placed apart in the two frames
-BLANK_ATTACK = Attack(level=3, noise="gaussian", artifact="blank")
 TILE = (256, 128)  # grid tiles, W x H
 
 
@@ -59,7 +58,31 @@ def _load_restorer(run: Path, device: torch.device):
     model = get_model(ckpt["model_name"]).to(device)
     model.load_state_dict(ckpt["model"])
     name = f"{ckpt['model_name'].upper()}({LOSS_NAMES.get(ckpt['config']['loss'], ckpt['config']['loss'])})"
-    return name, model.eval()
+    return name, model.eval(), config_from_checkpoint(ckpt).attacks
+
+
+def choose_profile(runs: list[str], trained_under: list[str], attacks: str | None, cross: bool) -> str:
+    """The attack profile to evaluate under: the one the restorers were trained under.
+
+    Restorers trained under different profiles, or a profile other than theirs, are refused
+    unless `cross` says that comparing across profiles is meant."""
+    if attacks is not None:
+        get_profile(attacks)
+    profiles = sorted(set(trained_under))
+    if len(profiles) > 1 and not cross:
+        listing = ", ".join(f"{r} ({p})" for r, p in zip(runs, trained_under))
+        raise ValueError(
+            f"the restorers were trained under different attack profiles: {listing}; evaluate them "
+            "apart, or pass --cross-profile with --attacks to compare them under one"
+        )
+    chosen = attacks or (profiles[0] if profiles else DEFAULT_PROFILE)
+    mismatch = [f"{r} ({p})" for r, p in zip(runs, trained_under) if p != chosen]
+    if mismatch and not cross:
+        raise ValueError(
+            f"--attacks {chosen} differs from the profile these restorers were trained under: "
+            f"{', '.join(mismatch)}; drop --attacks, or pass --cross-profile to evaluate across profiles"
+        )
+    return chosen
 
 
 def _image(t: torch.Tensor) -> np.ndarray:
@@ -75,11 +98,17 @@ def evaluate(
     frames: int = 40,
     seed: int = 0,
     device: str = "auto",
+    attacks: str | None = None,
+    cross_profile: bool = False,
 ) -> dict[str, Any]:
-    """Evaluate and write table.md, results.json, results.csv and grid.png into `out`."""
+    """Evaluate and write table.md, results.json, results.csv and grid.png into `out`.
+
+    The attacks are the profile the restorers were trained under (see choose_profile)."""
     dev = pick_device(device)
     segnet = load_segnet(seg_run, dev)
-    restorers = [_load_restorer(Path(r), dev) for r in runs]
+    loaded = [_load_restorer(Path(r), dev) for r in runs]
+    profile = choose_profile(runs, [p for _, _, p in loaded], attacks, cross_profile)
+    restorers = [(name, model) for name, model, _ in loaded]
     names = [name for name, _ in restorers]
     # two runs of one configuration (e.g. 10 and 30 epochs) are told apart by their folder
     restorers = [
@@ -87,7 +116,7 @@ def evaluate(
         for run, (name, model) in zip(runs, restorers)
     ]
     # filter parameters from the val town, at a middle level
-    val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1, limit=6)
+    val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1, limit=6, attacks=profile)
     val_samples = [
         (_image(s["degraded"]), _image(s["clean"]), _image(s["previous"]))
         for s in (val[i] for i in range(min(6, len(val))))
@@ -99,14 +128,16 @@ def evaluate(
     results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
     grid_rows = []
     for level in LEVELS:
-        test = RestorationFrames(data, "test", temporal=True, level=level, seed=seed, limit=frames)
+        test = RestorationFrames(
+            data, "test", temporal=True, level=level, seed=seed, limit=frames, attacks=profile
+        )
         sums = {m: {"mse": 0.0, "psnr": 0.0, "ssim": 0.0} for m in methods}
         confusion = {m: Confusion() for m in methods}
         n = min(frames, len(test))
         for index in range(n):
             s = test[index]
             episode, i = test.items[index]
-            truth = test.dataset.load_frame(episode, i)["labels"]
+            truth = test.dataset.load_frame(episode, i, ("labels",))["labels"]
             clean, degraded, previous = _image(s["clean"]), _image(s["degraded"]), _image(s["previous"])
             outputs = {"unguarded": degraded}
             for name, f in filters.items():
@@ -123,7 +154,7 @@ def evaluate(
             results[name][level] = {k: v / n for k, v in sums[name].items()}
             results[name][level]["pixel_accuracy"] = confusion[name].pixel_accuracy()
             results[name][level]["miou"] = confusion[name].mean_iou()
-    grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed))
+    grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed, profile))
     summary = {
         m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in METRICS} for m in methods
     }
@@ -137,6 +168,8 @@ def evaluate(
         "per_level": results,
         "mean_levels_1_4": summary,
         "frames_per_level": frames,
+        "attacks": profile,
+        "attack_profile": asdict(get_profile(profile)),
         "filters": {name: f.__dict__ for name, f in filters.items()},
         "clean_miou": clean_miou,
         "paper_table2": {m: dict(zip(METRICS, v)) for m, v in PAPER_TABLE2.items()},
@@ -195,14 +228,20 @@ def _grid_row(
     return np.hstack(tiles)
 
 
-def _blank_row(data: str, filters, restorers, segnet, dev, names: list[str], seed: int) -> np.ndarray:
+def _blank_row(
+    data: str, filters, restorers, segnet, dev, names: list[str], seed: int, profile: str
+) -> np.ndarray:
     """A frame whose blanked regions only the temporal model can fill from the previous frame."""
     test = RestorationFrames(data, "test", temporal=True, level=0, seed=seed, limit=1)
     s = test[0]
     clean, previous_clean = _image(s["clean"]), _image(s["previous"])
     rng = np.random.default_rng(seed + 7)
-    previous = BLANK_ATTACK.apply(previous_clean, rng)
-    degraded = BLANK_ATTACK.apply(clean, rng)
+    # blanks only, placed apart in the two frames, with the profile's light noise
+    attack = Attack(
+        level=3, noises=("gaussian",), artifact="blank", profile=get_profile(profile), strength=(0.5,)
+    )
+    previous = attack.apply(previous_clean, rng)
+    degraded = attack.apply(clean, rng)
     outputs = {"unguarded": degraded}
     outputs.update({name: f(degraded, previous) for name, f in filters.items()})
     outputs.update(
@@ -229,8 +268,9 @@ def _table(report: dict[str, Any]) -> str:
     lines = [
         "# Results on the test town",
         "",
-        f"Mean over attack levels 1-4, {report['frames_per_level']} frames per level; segmentation by the "
-        f"model trained on clean frames (clean mIoU {report['clean_miou']:.4f}).",
+        f"Attack profile `{report['attacks']}`. Mean over attack levels 1-4, {report['frames_per_level']} "
+        f"frames per level; segmentation by the model trained on clean frames "
+        f"(clean mIoU {report['clean_miou']:.4f}).",
         "",
         "The paper's own Table 2 figures (its CS & CL data, its models) stand beside ours for reference.",
         "",

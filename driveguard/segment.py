@@ -22,9 +22,9 @@ from torch.nn import functional as F
 from torch.utils.data import Dataset as TorchDataset
 from tqdm import tqdm
 
-from driveguard.data import check_crop, load_split
+from driveguard.data import FrameCache, check_crop, load_split
 from driveguard.metrics import IGNORE, Confusion
-from driveguard.train import _log_row, _save, batch_indices, pick_device
+from driveguard.train import _log_row, _save, batch_indices, cosine_lr, pick_device
 from simdata import classes
 
 LAST, BEST, LOG = "last.pt", "best.pt", "log.csv"
@@ -67,24 +67,37 @@ class ASPP(nn.Module):
 
 
 class SegNet(nn.Module):
-    """(B, 3, H, W) in [0, 1] -> (B, n_classes, H, W) logits."""
+    """(B, 3, H, W) in [0, 1] -> (B, n_classes, H, W) logits.
+
+    DeepLabv3+'s layout: the ASPP output at 1/8 is upsampled to 1/4 and joined with the
+    backbone's 1/4 features, which keep the thin and small classes (poles, signs, people)."""
+
+    arch = "deeplabv3plus-sep-1"
 
     def __init__(self, n_classes: int = classes.N_CLASSES, width: int = 96) -> None:
         super().__init__()
-        self.backbone = nn.Sequential(
+        self.stem = nn.Sequential(
             nn.Conv2d(3, 32, 3, stride=2, padding=1, bias=False),
             nn.BatchNorm2d(32),
             nn.ReLU(True),
             SepConv(32, 64, stride=2),
+        )
+        self.body = nn.Sequential(
             SepConv(64, width, stride=2),
             SepConv(width, width, dilation=2),
             SepConv(width, width, dilation=4),
         )
         self.head = ASPP(width, width)
+        self.low = nn.Sequential(nn.Conv2d(64, 32, 1, bias=False), nn.BatchNorm2d(32), nn.ReLU(True))
+        self.fuse = nn.Sequential(SepConv(width + 32, width), SepConv(width, width))
         self.classifier = nn.Conv2d(width, n_classes, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        logits = self.classifier(self.head(self.backbone(x)))
+        low = self.stem(x)  # 1/4
+        high = F.interpolate(
+            self.head(self.body(low)), size=low.shape[-2:], mode="bilinear", align_corners=False
+        )
+        logits = self.classifier(self.fuse(torch.cat([high, self.low(low)], dim=1)))
         return F.interpolate(logits, size=x.shape[-2:], mode="bilinear", align_corners=False)
 
 
@@ -100,8 +113,10 @@ class SegFrames(TorchDataset):
         augment: bool = False,
         seed: int = 0,
         limit: int | None = None,
+        cache: bool = False,
     ) -> None:
         self.dataset, self.items, size = load_split(root, split, limit=limit)
+        self.cache = FrameCache(self.dataset, ("rgb", "labels"), enabled=cache)
         check_crop(crop, size)
         self.size, self.crop, self.augment, self.seed, self.epoch = size, crop, augment, seed, 0
 
@@ -113,7 +128,7 @@ class SegFrames(TorchDataset):
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         episode, i = self.items[index]
-        frame = self.dataset.load_frame(episode, i)
+        frame = self.cache.load(episode, i)
         rgb, labels = frame["rgb"], frame["labels"]
         if self.crop is not None:
             rng = np.random.default_rng([self.seed, self.epoch, index])
@@ -137,7 +152,9 @@ class SegConfig:
     max_steps: int = 0
     batch_size: int = 8
     crop: tuple[int, int] = (256, 128)
-    lr: float = 1e-3
+    # peak of a warm-up + cosine schedule (driveguard.train.cosine_lr)
+    lr: float = 3e-3
+    warmup: float = 0.05
     seed: int = 0
     val_frames: int = 48
     device: str = "auto"
@@ -162,7 +179,7 @@ def evaluate_seg(model: SegNet, root: str, split: str, frames: int, device: torc
     confusion = Confusion()
     for index in range(min(frames, len(data))):
         episode, i = data.items[index]
-        frame = data.dataset.load_frame(episode, i)
+        frame = data.dataset.load_frame(episode, i, ("rgb", "labels"))
         confusion.add(frame["labels"], predict(model, frame["rgb"], device))
     model.train()
     return {
@@ -176,7 +193,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     """Train the segmentation model on clean train frames; returns the last val metrics."""
     out, device = Path(cfg.out), pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    data = SegFrames(cfg.data, "train", crop=cfg.crop, augment=True, seed=cfg.seed)
+    data = SegFrames(cfg.data, "train", crop=cfg.crop, augment=True, seed=cfg.seed, cache=True)
     SegFrames(cfg.data, "val")  # fail now if there is no val split
     model = SegNet().to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -191,6 +208,8 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
             raise FileNotFoundError(f"nothing to resume: {out / LAST} does not exist")
         if ckpt.get("model_name") != "segnet":
             raise ValueError(f"{out / LAST} is not a segmentation checkpoint; choose another --out")
+        if ckpt.get("arch") != SegNet.arch:
+            raise ValueError(f"{out / LAST} holds an older segmentation model; choose another --out")
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         step, best, metrics = ckpt["step"], ckpt["best_val"], ckpt["metrics"]
@@ -215,6 +234,8 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         samples = [data[int(i)] for i in indices]
         x = torch.stack([s["rgb"] for s in samples]).to(device)
         y = torch.stack([s["labels"] for s in samples]).to(device)
+        for group in optimizer.param_groups:
+            group["lr"] = cosine_lr(cfg.lr, cfg.warmup, step, total)
         loss = F.cross_entropy(model(x), y, ignore_index=IGNORE)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -231,6 +252,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
                 "model": model.state_dict(),
                 "optimizer": optimizer.state_dict(),
                 "model_name": "segnet",
+                "arch": SegNet.arch,
                 "step": step,
                 "epoch": epoch,
                 "best_val": max(best, metrics["miou"]),
@@ -256,6 +278,11 @@ def load_segnet(run: str | Path, device: torch.device) -> SegNet:
     ckpt = torch.load(path, map_location=device, weights_only=False)
     if ckpt.get("model_name") != "segnet":
         raise ValueError(f"{path} is a {ckpt.get('model_name')} checkpoint, not a segmentation model")
+    if ckpt.get("arch") != SegNet.arch:
+        raise ValueError(
+            f"{path} holds an older segmentation model ({ckpt.get('arch') or 'deeplabv3-sep'}); "
+            f"train a new one with `driveguard train-seg --out {run}-new` (or delete {run})"
+        )
     model = SegNet().to(device)
     model.load_state_dict(ckpt["model"])
     return model.eval()

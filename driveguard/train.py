@@ -2,7 +2,10 @@
 
 Batches are drawn by step: step s of epoch e uses a permutation seeded by (seed, e), and
 every sample's augmentation and attack is seeded by (seed, e, index), so a run resumed from
-its checkpoint continues exactly as if it had never stopped.
+its checkpoint continues exactly as if it had never stopped. Samples are made ahead of the
+step in worker processes (`workers`), which changes when they are made, never what they
+are. The learning rate is a pure function of the step (warm-up, then a cosine to 1% of the
+peak; or the paper's constant 1e-4), so a resumed run needs no scheduler state.
 """
 
 from __future__ import annotations
@@ -22,10 +25,15 @@ import torch
 from tqdm import tqdm
 
 from driveguard.data import CityscapesFrames, Joined, RestorationFrames
+from driveguard.degrade import DEFAULT_PROFILE, get_profile
 from driveguard.losses import get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
 
 LAST, BEST, LOG = "last.pt", "best.pt", "log.csv"
+
+
+SCHEDULES = {"cosine": 2e-3, "paper": 1e-4}  # name -> default peak learning rate
+PRECISIONS = ("auto", "fp32", "bf16")
 
 
 @dataclass(frozen=True)
@@ -42,11 +50,23 @@ class TrainConfig:
     batch_size: int = 8
     # training crops (W, H); sides divisible by 16
     crop: tuple[int, int] = (256, 128)
-    lr: float = 1e-4
+    # peak learning rate; None: the schedule's own (cosine 2e-3, paper 1e-4)
+    lr: float | None = None
+    # cosine: linear warm-up over `warmup` of the steps, then a cosine to 1% of the peak;
+    # paper: the paper's constant learning rate
+    schedule: str = "cosine"
+    warmup: float = 0.05
+    # the attack profile (driveguard.degrade.PROFILES): paper or strong
+    attacks: str = DEFAULT_PROFILE
     seed: int = 0
     # validation frames per level (evenly spaced over the val split)
     val_frames: int = 24
     device: str = "auto"
+    # processes making samples ahead of the step (0: in the training process); None: the
+    # cores beyond two, up to 4 (on 2 cores a worker only competes with the step for them)
+    workers: int | None = None
+    # auto: fp16 autocast on CUDA, fp32 on CPU; bf16: bf16 autocast
+    precision: str = "auto"
     # a Cityscapes folder to join with the towns for training (the paper's CARLA + Cityscapes)
     cityscapes: str | None = None
 
@@ -54,13 +74,106 @@ class TrainConfig:
         if self.model not in MODELS:
             raise ValueError(f"unknown model {self.model!r}; valid: {', '.join(MODELS)}")
         get_loss(self.loss)
+        get_profile(self.attacks)
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"unknown schedule {self.schedule!r}; valid: {', '.join(SCHEDULES)}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
         for name in ("epochs", "batch_size", "val_frames"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.max_steps < 0:
-            raise ValueError(f"max_steps must be >= 0, got {self.max_steps}")
+        if self.workers is None:
+            object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))
+        for name in ("max_steps", "workers"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.lr is None:
+            object.__setattr__(self, "lr", SCHEDULES[self.schedule])
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
+        if not 0.0 <= self.warmup < 1.0:
+            raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
+
+
+def cosine_lr(peak: float, warmup: float, step: int, total: int) -> float:
+    """Linear warm-up over `warmup` of the `total` steps, then a cosine from `peak` to 1% of it."""
+    warm = max(1, round(warmup * total))
+    if step < warm:
+        return peak * (step + 1) / warm
+    t = (step - warm) / max(1, total - warm)
+    floor = 0.01 * peak
+    return floor + (peak - floor) * 0.5 * (1.0 + math.cos(math.pi * min(t, 1.0)))
+
+
+def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
+    """The learning rate of `step` of `total`: a pure function, so resuming needs no state."""
+    return cfg.lr if cfg.schedule == "paper" else cosine_lr(cfg.lr, cfg.warmup, step, total)
+
+
+def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype for `precision` on `device`, or None for plain fp32.
+
+    auto is fp16 on CUDA and fp32 on CPU: bf16 autocast measured slower than fp32 for these
+    models even on a CPU with AMX (`driveguard bench --train`), as their convolutions are
+    too narrow to pay for the conversions."""
+    if precision == "bf16":
+        return torch.bfloat16
+    if precision == "auto" and device.type == "cuda":
+        return torch.float16
+    return None
+
+
+class _StepSampler(torch.utils.data.Sampler):
+    """The batches of steps start..total-1, as (epoch, index) keys; this rank's shard of each."""
+
+    def __init__(self, seed, start, total, steps_per_epoch, n, batch_size, rank=0, world=1) -> None:
+        self.args = (seed, steps_per_epoch, n, batch_size)
+        self.start, self.total, self.rank, self.world = start, total, rank, world
+
+    def __len__(self) -> int:
+        return self.total - self.start
+
+    def __iter__(self):
+        seed, steps_per_epoch, n, batch_size = self.args
+        for step in range(self.start, self.total):
+            chosen = batch_indices(seed, step, steps_per_epoch, n, batch_size)[self.rank :: self.world]
+            yield [(step // steps_per_epoch, int(i)) for i in chosen]
+
+
+class _ByEpoch(torch.utils.data.Dataset):
+    """A dataset with set_epoch, indexed by (epoch, index): each worker's copy keeps in step."""
+
+    def __init__(self, data) -> None:
+        self.data = data
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __getitem__(self, key):
+        epoch, index = key
+        if self.data.epoch != epoch:
+            self.data.set_epoch(epoch)
+        return self.data[index]
+
+
+def _worker_init(_: int) -> None:
+    cv2.setNumThreads(1)  # the training process has the cores; a worker makes samples on one
+
+
+def step_batches(data, sampler: _StepSampler, workers: int):
+    """The training batches, made `workers` processes ahead (0: in this process), in step order.
+
+    Workers are spawned, not forked: OpenCV's thread pool does not survive a fork (a forked
+    worker hangs in its first OpenCV call once the parent has used one).
+    """
+    return torch.utils.data.DataLoader(
+        _ByEpoch(data),
+        batch_sampler=sampler,
+        num_workers=workers,
+        prefetch_factor=2 if workers else None,
+        worker_init_fn=_worker_init if workers else None,
+        multiprocessing_context="spawn" if workers else None,
+    )
 
 
 def batch_indices(seed: int, step: int, steps_per_epoch: int, n: int, batch_size: int) -> np.ndarray:
@@ -70,17 +183,38 @@ def batch_indices(seed: int, step: int, steps_per_epoch: int, n: int, batch_size
     return order[k * batch_size : (k + 1) * batch_size]
 
 
+def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
+    """The TrainConfig a checkpoint was trained with. Checkpoints from before attack profiles
+    and schedules were trained under the `strong` attacks at the paper's constant rate."""
+    saved = {"attacks": "strong", "schedule": "paper", **ckpt["config"]}
+    saved["crop"] = tuple(saved["crop"])
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    return TrainConfig(**{k: v for k, v in saved.items() if k in known})
+
+
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
 
 
-def _batch(dataset: RestorationFrames, indices: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
-    samples = [dataset[int(i)] for i in indices]
-    batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
+def _to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
     memory = torch.channels_last if device.type == "cpu" else torch.contiguous_format
     return {k: v.to(device, memory_format=memory) if v.ndim == 4 else v.to(device) for k, v in batch.items()}
+
+
+def train_step(net, batch, optimizer, scaler, loss_fn, amp_dtype: torch.dtype | None, lr: float):
+    """One optimisation step on a batch already on the device; returns the loss."""
+    for group in optimizer.param_groups:
+        group["lr"] = lr
+    with torch.autocast(batch["clean"].device.type, dtype=amp_dtype, enabled=amp_dtype is not None):
+        restored = net(batch["degraded"], batch.get("previous"))
+    loss = loss_fn(restored.float(), batch["clean"].float())
+    optimizer.zero_grad(set_to_none=True)
+    scaler.scale(loss).backward()
+    scaler.step(optimizer)
+    scaler.update()
+    return loss
 
 
 def _save(obj: dict[str, Any], path: Path) -> None:
@@ -91,13 +225,21 @@ def _save(obj: dict[str, Any], path: Path) -> None:
 
 @torch.no_grad()
 def validate(
-    model, root: str, temporal: bool, device: torch.device, frames: int, seed: int
+    model,
+    root: str,
+    temporal: bool,
+    device: torch.device,
+    frames: int,
+    seed: int,
+    attacks: str = DEFAULT_PROFILE,
 ) -> dict[str, Any]:
     """MSE, PSNR and SSIM per level on the val split, for the model and a 3x3 median filter."""
     model.eval()
     out: dict[str, Any] = {}
     for level in range(5):
-        data = RestorationFrames(root, "val", temporal=temporal, level=level, seed=seed + 999, limit=frames)
+        data = RestorationFrames(
+            root, "val", temporal=temporal, level=level, seed=seed + 999, limit=frames, attacks=attacks
+        )
         sums = {"mse": 0.0, "ssim": 0.0, "median_mse": 0.0, "median_ssim": 0.0}
         n = 0
         for index in range(min(frames, len(data))):
@@ -159,12 +301,16 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
                 f"{path} holds a {ckpt['model_name']} model, but this run asks for {cfg.model}; "
                 f"use --model {ckpt['model_name']}, or another --out"
             )
+        # the run's own settings; only how long, where and how fast may change
         cfg = dataclasses.replace(
-            TrainConfig(**{**ckpt["config"], "crop": tuple(ckpt["config"]["crop"])}),
+            config_from_checkpoint(ckpt),
             epochs=cfg.epochs,
             max_steps=cfg.max_steps,
             data=cfg.data,
             out=cfg.out,
+            device=cfg.device,
+            workers=cfg.workers,
+            precision=cfg.precision,
         )
     elif (out / LAST).exists() and rank == 0:
         raise FileExistsError(
@@ -179,11 +325,20 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             model, device_ids=[device.index] if device.type == "cuda" else None
         )
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    use_amp = device.type == "cuda"
-    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    amp_dtype = autocast_dtype(cfg.precision, device)
+    scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
     loss_fn = get_loss(cfg.loss)
     temporal = model.temporal
-    data = RestorationFrames(cfg.data, "train", temporal=temporal, crop=cfg.crop, augment=True, seed=cfg.seed)
+    data = RestorationFrames(
+        cfg.data,
+        "train",
+        temporal=temporal,
+        crop=cfg.crop,
+        augment=True,
+        seed=cfg.seed,
+        attacks=cfg.attacks,
+        cache=True,
+    )
     if cfg.cityscapes:
         city = CityscapesFrames(
             cfg.cityscapes,
@@ -193,6 +348,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             augment=True,
             seed=cfg.seed,
             size=data.size,
+            attacks=cfg.attacks,
         )
         data = Joined([data, city])
     RestorationFrames(cfg.data, "val", temporal=temporal)  # fail now, not after the first epoch
@@ -216,27 +372,30 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         disable=not progress or rank != 0,
     )
     model.train()
-    started, images = time.perf_counter(), 0
-    while step < total:
+    started, images, validating = time.perf_counter(), 0, 0.0  # images/s leaves validation out
+    sampler = _StepSampler(cfg.seed, step, total, steps_per_epoch, len(data), cfg.batch_size, rank, world)
+    for batch in step_batches(data, sampler, cfg.workers):  # this rank's shard of each batch
         epoch = step // steps_per_epoch
-        data.set_epoch(epoch)
-        chosen = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
-        batch = _batch(data, chosen[rank::world], device)  # this rank's shard of the batch
-        with torch.autocast(device.type, enabled=use_amp):
-            restored = net(batch["degraded"], batch.get("previous"))
-            loss = loss_fn(restored.float(), batch["clean"].float())
-        optimizer.zero_grad(set_to_none=True)
-        scaler.scale(loss).backward()
-        scaler.step(optimizer)
-        scaler.update()
+        loss = train_step(
+            net,
+            _to_device(batch, device),
+            optimizer,
+            scaler,
+            loss_fn,
+            amp_dtype,
+            learning_rate(cfg, step, total),
+        )
         step += 1
-        images += len(chosen)
+        images += len(batch["clean"]) * world
         bar.update(1)
-        bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{images / (time.perf_counter() - started):.1f}")
+        seconds = time.perf_counter() - started - validating
+        bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{images / seconds:.1f}")
         end_of_epoch = step % steps_per_epoch == 0 or step == total
-        row = {"step": step, "epoch": epoch, "loss": loss.item()}
+        row = {"step": step, "epoch": epoch, "loss": loss.item(), "lr": learning_rate(cfg, step - 1, total)}
         if end_of_epoch and rank == 0:
-            metrics = validate(model, cfg.data, temporal, device, cfg.val_frames, cfg.seed)
+            t0 = time.perf_counter()
+            metrics = validate(model, cfg.data, temporal, device, cfg.val_frames, cfg.seed, cfg.attacks)
+            validating += time.perf_counter() - t0
             score = metrics["mean_1_4"]["mse"] + 0.1 * (1 - metrics["mean_1_4"]["ssim"])
             row.update(
                 {f"val{lv}_{m}": metrics[str(lv)][m] for lv in range(5) for m in ("mse", "psnr", "ssim")}
@@ -266,7 +425,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     bar.close()
     if writer is not None:
         writer.close()
-    metrics["images_per_s"] = images / max(time.perf_counter() - started, 1e-9)
+    metrics["images_per_s"] = images / max(time.perf_counter() - started - validating, 1e-9)
     return metrics
 
 
@@ -279,15 +438,20 @@ def _tensorboard(out: Path):
 
 
 def _log(path: Path, row: dict[str, Any]) -> None:
-    fields = ["step", "epoch", "loss"] + [f"val{lv}_{m}" for lv in range(5) for m in ("mse", "psnr", "ssim")]
+    fields = ["step", "epoch", "loss", "lr"] + [
+        f"val{lv}_{m}" for lv in range(5) for m in ("mse", "psnr", "ssim")
+    ]
     _log_row(path, row, fields)
 
 
 def _log_row(path: Path, row: dict[str, Any], fields: list[str]) -> None:
     """Append one row to a CSV log (header first when the file is new)."""
     new = not path.exists()
+    if not new:  # a log begun by an older version keeps its own columns
+        with path.open(newline="", encoding="utf-8") as f:
+            fields = next(csv.reader(f), None) or fields
     with path.open("a", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
+        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         if new:
             w.writeheader()
         w.writerow(row)

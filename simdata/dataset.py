@@ -293,16 +293,24 @@ class Dataset:
         return [json.loads(line) for line in lines if line.strip()]
 
     @staticmethod
-    def load_frame(episode: EpisodeRef, index: int) -> dict[str, np.ndarray]:
-        """rgb (H, W, 3) uint8, labels (H, W) uint8, depth (H, W) float32 metres."""
+    def load_frame(
+        episode: EpisodeRef, index: int, layers: tuple[str, ...] = ("rgb", "labels", "depth")
+    ) -> dict[str, np.ndarray]:
+        """rgb (H, W, 3) uint8, labels (H, W) uint8, depth (H, W) float32 metres (or `layers` of them)."""
         if not 0 <= index < episode.n_frames:
             raise IndexError(f"frame {index} is outside {episode.key} (0..{episode.n_frames - 1})")
+        unknown = set(layers) - {"rgb", "labels", "depth"}
+        if unknown:
+            raise ValueError(f"unknown layers {sorted(unknown)}; valid: rgb, labels, depth")
         name = FRAME_PNG.format(index=index)
-        return {
-            "rgb": read_png(episode.path / RGB_DIR / name),
-            "labels": read_png(episode.path / LABELS_DIR / name),
-            "depth": depth_from_png(read_png(episode.path / DEPTH_DIR / name)),
-        }
+        out = {}
+        if "rgb" in layers:
+            out["rgb"] = read_png(episode.path / RGB_DIR / name)
+        if "labels" in layers:
+            out["labels"] = read_png(episode.path / LABELS_DIR / name)
+        if "depth" in layers:
+            out["depth"] = depth_from_png(read_png(episode.path / DEPTH_DIR / name))
+        return out
 
     def pairs(self, split: str | None = None):
         """(episode, previous index, current index) for every consecutive pair within an episode."""

@@ -138,3 +138,40 @@ def test_findings_check_the_papers_claims_against_the_numbers():
     assert "miou: behind median" in findings(
         {"methods": list(quality), "per_level": per_level, "mean_levels_1_4": mean}
     )
+
+
+def test_eval_attacks_with_the_profile_the_restorers_were_trained_under(runs, tmp_path, capsys):
+    root, data = runs
+    report = json.loads((root / "results" / "results.json").read_text())
+    assert report["attacks"] == "paper" and report["attack_profile"]["strength"] == "upto"
+    assert "Attack profile `paper`" in (root / "results" / "table.md").read_text()
+    args = ["eval", "--data", str(data), "--seg", str(root / "seg"), "--runs", str(root / "stae")]
+    assert main([*args, "--out", str(tmp_path / "r"), "--attacks", "strong"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "--attacks strong differs from the profile" in err and "(paper)" in err and "--cross-profile" in err
+    )
+    strong = evaluate(
+        str(data),
+        [str(root / "stae")],
+        str(root / "seg"),
+        str(tmp_path / "r"),
+        frames=1,
+        device="cpu",
+        attacks="strong",
+        cross_profile=True,
+    )
+    assert strong["attacks"] == "strong"
+    assert strong["per_level"]["unguarded"][4]["psnr"] < report["per_level"]["unguarded"]["4"]["psnr"]
+
+
+def test_restorers_of_two_profiles_are_not_mixed_silently():
+    from driveguard.evaluate import choose_profile
+
+    assert choose_profile(["a", "b"], ["strong", "strong"], None, False) == "strong"
+    assert choose_profile([], [], None, False) == "paper"
+    with pytest.raises(ValueError, match=r"different attack profiles: a \(paper\), b \(strong\)"):
+        choose_profile(["a", "b"], ["paper", "strong"], None, False)
+    assert choose_profile(["a", "b"], ["paper", "strong"], "strong", True) == "strong"
+    with pytest.raises(ValueError, match="unknown attack profile 'mild'"):
+        choose_profile(["a"], ["paper"], "mild", False)

@@ -15,8 +15,8 @@ def frames():
     y, x = np.mgrid[0:32, 0:64].astype(np.float32)
     clean = np.stack([x / 64, y / 32, np.full_like(x, 0.5)], axis=2).astype(np.float32)
     rng = np.random.default_rng(0)
-    noisy = Attack(level=2, noise="gaussian", artifact=None).apply(clean, rng)
-    previous = Attack(level=2, noise="gaussian", artifact=None).apply(clean, rng)
+    noisy = Attack(level=2, noises=("gaussian",), artifact=None).apply(clean, rng)
+    previous = Attack(level=2, noises=("gaussian",), artifact=None).apply(clean, rng)
     return clean, noisy, previous
 
 

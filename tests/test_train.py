@@ -10,7 +10,16 @@ import torch
 
 from driveguard.cli import main
 from driveguard.data import RestorationFrames
-from driveguard.train import LAST, LOG, TrainConfig, train
+from driveguard.train import (
+    LAST,
+    LOG,
+    TrainConfig,
+    _StepSampler,
+    config_from_checkpoint,
+    learning_rate,
+    step_batches,
+    train,
+)
 from simdata.dataset import DatasetInfo, EpisodeWriter, write_info
 
 
@@ -60,20 +69,55 @@ def _cfg(data, out, **kw):
         crop=(64, 32),
         val_frames=2,
         device="cpu",
+        workers=kw.pop("workers", 0),
         **kw,
     )
 
 
 def test_two_steps_then_resume_for_two_equals_four_steps(data, tmp_path):
-    train(_cfg(data, tmp_path / "a", max_steps=2), progress=False)
-    train(_cfg(data, tmp_path / "a", max_steps=4), resume=True, progress=False)
-    train(_cfg(data, tmp_path / "b", max_steps=4), progress=False)
+    # the cosine schedule over 4 steps, the resumed half made ahead by a worker process
+    train(_cfg(data, tmp_path / "a", max_steps=2, epochs=2), progress=False)
+    train(_cfg(data, tmp_path / "a", max_steps=4, epochs=2, workers=1), resume=True, progress=False)
+    train(_cfg(data, tmp_path / "b", max_steps=4, epochs=2), progress=False)
     a = torch.load(tmp_path / "a" / LAST, weights_only=False)
     b = torch.load(tmp_path / "b" / LAST, weights_only=False)
     assert a["step"] == b["step"] == 4
     for key, value in b["model"].items():
         assert torch.equal(a["model"][key], value), key
-    assert (tmp_path / "a" / LOG).read_text().count("\n") == 5  # header + 4 steps
+    log = (tmp_path / "a" / LOG).read_text()
+    assert log.count("\n") == 5 and log == (tmp_path / "b" / LOG).read_text().replace("/b/", "/a/")
+    assert a["config"]["schedule"] == "cosine" and a["config"]["attacks"] == "paper"
+
+
+def test_batches_made_by_workers_are_the_batches_made_in_process(data):
+    frames = RestorationFrames(data, "train", temporal=True, crop=(64, 32), augment=True, seed=1)
+    sampler = _StepSampler(1, 1, 5, 2, len(frames), 2)  # steps 1-4, crossing into epoch 2
+    inline = list(step_batches(frames, sampler, 0))
+    ahead = list(step_batches(frames, sampler, 2))
+    assert len(inline) == len(ahead) == 4
+    for x, y in zip(inline, ahead):
+        assert all(torch.equal(x[k], y[k]) for k in x)
+    assert not torch.equal(inline[0]["degraded"], inline[2]["degraded"])
+
+
+def test_the_schedule_warms_up_peaks_and_decays_and_paper_is_constant(data, tmp_path):
+    cfg = _cfg(data, tmp_path, lr=1e-3, warmup=0.1)
+    lrs = [learning_rate(cfg, step, 100) for step in range(100)]
+    assert lrs[0] == pytest.approx(1e-4) and lrs[9] == pytest.approx(1e-3) == max(lrs)
+    assert all(a > b for a, b in zip(lrs[10:], lrs[11:])) and lrs[-1] == pytest.approx(1e-5, rel=0.05)
+    paper = _cfg(data, tmp_path, schedule="paper")
+    assert paper.lr == 1e-4 and {learning_rate(paper, s, 100) for s in (0, 50, 99)} == {1e-4}
+    assert _cfg(data, tmp_path).lr == 2e-3
+
+
+def test_a_checkpoint_records_its_attack_profile(data, tmp_path):
+    train(_cfg(data, tmp_path / "run", model="ae", max_steps=1, attacks="strong"), progress=False)
+    ckpt = torch.load(tmp_path / "run" / LAST, weights_only=False)
+    assert config_from_checkpoint(ckpt).attacks == "strong"
+    # checkpoints from before profiles were trained under today's `strong`, at the paper's rate
+    legacy = {"config": {k: v for k, v in ckpt["config"].items() if k not in ("attacks", "schedule")}}
+    assert config_from_checkpoint(legacy).attacks == "strong"
+    assert config_from_checkpoint(legacy).schedule == "paper"
 
 
 def test_checkpoints_hold_what_resuming_needs_and_metrics_per_level(data, tmp_path):
@@ -102,6 +146,10 @@ def test_bad_input_is_named(data, tmp_path, capsys):
         (["--data", str(data), "--model", "unet"], "unknown model 'unet'"),
         (["--data", str(data), "--loss", "l1"], "unknown loss 'l1'"),
         (["--data", str(data), "--crop", "128x64"], "crop 128x64 is larger than the frames (64x32)"),
+        (["--data", str(data), "--attacks", "mild"], "unknown attack profile 'mild'; valid: paper, strong"),
+        (["--data", str(data), "--schedule", "step"], "unknown schedule 'step'; valid: cosine, paper"),
+        (["--data", str(data), "--precision", "fp8"], "unknown precision 'fp8'"),
+        (["--data", str(data), "--warmup", "1.5"], "warmup must be a share of the steps"),
     ]
     for args, message in cases:
         assert main(["train", *args, "--out", str(tmp_path / "r"), "-q", "--max-steps", "1"]) == 2
