@@ -18,9 +18,11 @@ DATA  ?= data/cl
 RUN   ?= runs/stae-ssim-mse
 SEG_RUN ?= runs/segnet
 RESULTS ?= results
-# extra arguments, e.g. TRAIN_ARGS="--epochs 200" for the paper's training length
+# extra arguments, e.g. TRAIN_ARGS="--epochs 200 --schedule paper" for the paper's recipe
 TRAIN_ARGS ?=
 SEG_ARGS ?=
+# epochs of each of make paper's six restorers (make train: driveguard train's default)
+PAPER_EPOCHS ?= 10
 
 .DEFAULT_GOAL := help
 .PHONY: help setup system-deps towns dataset train eval paper view bench test test-all lint clean distclean
@@ -34,9 +36,10 @@ help:
 	@echo "make test-all          the test suite including slow tests"
 	@echo "make lint              ruff"
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
-	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); about 15 min on 2 cores"
+	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); about 25 min on 2 cores"
 	@echo "make eval              segmentation model (if missing), then every method on the test town -> $(RESULTS)"
-	@echo "make paper             the paper's 5 configurations + segmentation + evaluation (~70 min; resumable)"
+	@echo "make paper             the paper's 5 configurations + STAE under strong attacks + segmentation"
+	@echo "                       + evaluation under both profiles (resumable)"
 	@echo "make setup             build the environment only"
 
 setup: $(STAMP) system-deps
@@ -65,26 +68,32 @@ dataset: setup
 view: setup
 	$(BIN)/simdata view $(DATA)
 
-# The paper's five restorer configurations, the segmentation model, then one evaluation.
-# Every step resumes, so an interrupted `make paper` continues where it stopped.
-PAPER_RUNS := ae:mse scae:mse scae:ssim scae:ssim-mse stae:ssim-mse
+# The paper's five restorer configurations under the `paper` attacks, STAE again under
+# `strong`, the segmentation model, then one evaluation per profile. Every step resumes,
+# so an interrupted `make paper` continues where it stopped.
+PAPER_RUNS := ae:mse:paper scae:mse:paper scae:ssim:paper scae:ssim-mse:paper stae:ssim-mse:paper \
+  stae:ssim-mse:strong
 paper: setup
-	@echo "make paper: 5 restorers (10-14 min each at 10 epochs), the segmentation model (~5 min)" \
-	  "and the evaluation (~5 min): about 70 minutes on 2 cores."
+	@echo "make paper: 6 restorers of $(PAPER_EPOCHS) epochs, the segmentation model and two evaluations"
 	@for spec in $(PAPER_RUNS); do \
-	  model=$${spec%%:*}; loss=$${spec#*:}; run=runs/paper/$$model-$$loss; \
-	  $(BIN)/driveguard train --data $(DATA) --model $$model --loss $$loss --out $$run -q $(TRAIN_ARGS) \
-	    $$(test -f $$run/last.pt && echo --resume) || exit 1; \
+	  model=$${spec%%:*}; rest=$${spec#*:}; loss=$${rest%%:*}; attacks=$${rest#*:}; \
+	  run=runs/paper/$$model-$$loss$$(test $$attacks = paper || echo -$$attacks); \
+	  $(BIN)/driveguard train --data $(DATA) --model $$model --loss $$loss --attacks $$attacks --out $$run -q \
+	    --epochs $(PAPER_EPOCHS) $(TRAIN_ARGS) $$(test -f $$run/last.pt && echo --resume) || exit 1; \
 	done
 	$(BIN)/driveguard train-seg --data $(DATA) --out $(SEG_RUN) -q $(SEG_ARGS) \
 	  $(if $(wildcard $(SEG_RUN)/last.pt),--resume,)
 	$(BIN)/driveguard eval --data $(DATA) --seg $(SEG_RUN) --out $(RESULTS)/paper \
-	  --runs $(foreach spec,$(PAPER_RUNS),runs/paper/$(subst :,-,$(spec)))
+	  --runs runs/paper/ae-mse runs/paper/scae-mse runs/paper/scae-ssim runs/paper/scae-ssim-mse \
+	  runs/paper/stae-ssim-mse
+	$(BIN)/driveguard eval --data $(DATA) --seg $(SEG_RUN) --out $(RESULTS)/paper-strong \
+	  --runs runs/paper/stae-ssim-mse-strong
 
 bench: setup
 	$(BIN)/simdata bench --size 512x256 --frames 100
 	$(BIN)/simdata bench --size 1024x512 --frames 100
 	$(BIN)/driveguard bench --size 512x256
+	$(BIN)/driveguard bench --train --data $(DATA)
 	$(BIN)/simdata bench --env town --size 256x128 --frames 100
 	$(BIN)/simdata bench --env highway3d --size 256x128 --frames 30
 

@@ -57,6 +57,7 @@ def _cmd_train_seg(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         crop=args.crop,
         lr=args.lr,
+        balance=args.balance,
         seed=args.seed,
         device=args.device,
     )
@@ -136,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--model", default="stae", help="ae, scae or stae (default stae)")
     p.add_argument("--loss", default="ssim-mse", help="mse, ssim or ssim-mse (default ssim-mse)")
-    p.add_argument("--epochs", type=positive_int, default=10, help="default 10; the paper trained 200")
+    p.add_argument("--epochs", type=positive_int, default=24, help="default 24; the paper trained 200")
     p.add_argument("--max-steps", type=int, default=0, metavar="N", help="stop after N steps (0: all epochs)")
     p.add_argument("--batch-size", type=positive_int, default=8)
     p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH")
@@ -144,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--schedule",
         default="cosine",
-        help="cosine: warm-up then cosine, peak 2e-3 (default); paper: constant 1e-4",
+        help="cosine: warm-up then cosine, peak 4e-3 (default); paper: constant 1e-4",
     )
     p.add_argument("--warmup", type=float, default=0.05, help="share of steps warming up (default 0.05)")
     p.add_argument("--attacks", default="paper", help="attack profile: paper (default) or strong")
@@ -158,7 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="processes making samples ahead of the step (0: none; default: the cores beyond 2, up to 4)",
     )
     p.add_argument(
-        "--precision", default="auto", help="auto (bf16 where the CPU has it, fp16 on CUDA), fp32 or bf16"
+        "--precision",
+        default="auto",
+        help="auto (bf16 where the CPU has it natively, fp16 on CUDA), fp32, bf16",
     )
     p.add_argument(
         "--cityscapes", metavar="DIR", help="also train on a Cityscapes folder (leftImg8bit[_sequence])"
@@ -169,11 +172,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train-seg", help="train the segmentation model on clean train frames")
     p.add_argument("--data", required=True, metavar="DIR")
     p.add_argument("--out", required=True, metavar="RUN_DIR")
-    p.add_argument("--epochs", type=positive_int, default=8)
+    p.add_argument("--epochs", type=positive_int, default=12)
     p.add_argument("--max-steps", type=int, default=0, metavar="N")
     p.add_argument("--batch-size", type=positive_int, default=8)
     p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH")
     p.add_argument("--lr", type=float, default=3e-3, help="peak of the warm-up + cosine schedule")
+    p.add_argument(
+        "--balance", type=float, default=0.5, help="class weights (pixel share)^-BALANCE; 0: unweighted"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
     p.add_argument("--resume", action="store_true")

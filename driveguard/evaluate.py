@@ -55,7 +55,7 @@ def _load_restorer(run: Path, device: torch.device):
     ckpt = torch.load(path, map_location=device, weights_only=False)
     if ckpt.get("model_name") not in ("ae", "scae", "stae"):
         raise ValueError(f"{path} is not a restorer checkpoint (model {ckpt.get('model_name')!r})")
-    model = get_model(ckpt["model_name"]).to(device)
+    model = get_model(ckpt["model_name"], **ckpt.get("model_args", {})).to(device)
     model.load_state_dict(ckpt["model"])
     name = f"{ckpt['model_name'].upper()}({LOSS_NAMES.get(ckpt['config']['loss'], ckpt['config']['loss'])})"
     return name, model.eval(), config_from_checkpoint(ckpt).attacks

@@ -3,8 +3,10 @@
 torchvision's DeepLabv3 does not import beside the CPU torch wheel this project pins, and
 the evaluation must train from scratch on 2 CPU cores, so this is a small DeepLabv3 of our
 own: a depthwise-separable backbone to 1/8 resolution with dilated convolutions, an atrous
-spatial pyramid pooling head (rates 2, 4, 6 and image pooling), and bilinear upsampling.
-It is trained on clean train-town frames only, with no downloaded weights.
+spatial pyramid pooling head (rates 2, 4, 6 and image pooling), DeepLabv3+'s decoder that
+joins the 1/4-resolution features, and bilinear upsampling. It is trained on clean
+train-town frames only, with no downloaded weights: 12 epochs of a warm-up + cosine
+schedule, cross-entropy weighted by (class pixel share)^-0.5 so that rare classes count.
 """
 
 from __future__ import annotations
@@ -148,13 +150,15 @@ class SegConfig:
 
     data: str
     out: str
-    epochs: int = 8
+    epochs: int = 12
     max_steps: int = 0
     batch_size: int = 8
     crop: tuple[int, int] = (256, 128)
     # peak of a warm-up + cosine schedule (driveguard.train.cosine_lr)
     lr: float = 3e-3
     warmup: float = 0.05
+    # class weights: (class pixel share)^-balance; 0 weighs every pixel alike
+    balance: float = 0.5
     seed: int = 0
     val_frames: int = 48
     device: str = "auto"
@@ -163,6 +167,20 @@ class SegConfig:
         for name in ("epochs", "batch_size", "val_frames"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+
+def class_weights(data: SegFrames, power: float) -> torch.Tensor:
+    """Cross-entropy weights from the train frames' class shares: share^-power, mean 1 over
+    the classes present (0 elsewhere), so thin and rare classes (signs, people, poles) count."""
+    counts = np.zeros(classes.N_CLASSES, np.int64)
+    for episode, i in data.items:
+        counts += np.bincount(data.cache.load(episode, i)["labels"].ravel(), minlength=classes.N_CLASSES)
+    counts[IGNORE] = 0
+    present = counts > 0
+    weights = np.zeros(classes.N_CLASSES)
+    weights[present] = (counts[present] / counts.sum()) ** -power
+    weights[present] /= weights[present].mean()
+    return torch.tensor(weights, dtype=torch.float32)
 
 
 @torch.no_grad()
@@ -218,6 +236,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
             f"{out} already holds a run; pass --resume to continue it, or choose another --out"
         )
     out.mkdir(parents=True, exist_ok=True)
+    weights = class_weights(data, cfg.balance).to(device)
     steps_per_epoch = max(1, len(data) // cfg.batch_size)
     total = (
         cfg.epochs * steps_per_epoch
@@ -236,7 +255,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         y = torch.stack([s["labels"] for s in samples]).to(device)
         for group in optimizer.param_groups:
             group["lr"] = cosine_lr(cfg.lr, cfg.warmup, step, total)
-        loss = F.cross_entropy(model(x), y, ignore_index=IGNORE)
+        loss = F.cross_entropy(model(x), y, weight=weights, ignore_index=IGNORE)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

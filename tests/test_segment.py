@@ -44,6 +44,13 @@ def test_training_learns_the_tiny_dataset_and_checkpoints(data, tmp_path):
     model = load_segnet(tmp_path / "seg", torch.device("cpu"))
     labels = predict(model, np.zeros((32, 64, 3), np.uint8), torch.device("cpu"))
     assert labels.shape == (32, 64) and labels.dtype == np.uint8
+    # a checkpoint of the model before the 1/4-resolution decoder is named, not half-loaded
+    old = torch.load(tmp_path / "seg" / "best.pt", weights_only=False)
+    del old["arch"]
+    (tmp_path / "old").mkdir()
+    torch.save(old, tmp_path / "old" / "best.pt")
+    with pytest.raises(ValueError, match="older segmentation model .*train a new one"):
+        load_segnet(tmp_path / "old", torch.device("cpu"))
 
 
 def test_bad_input_is_named(data, tmp_path, capsys):

@@ -107,7 +107,7 @@ def test_the_schedule_warms_up_peaks_and_decays_and_paper_is_constant(data, tmp_
     assert all(a > b for a, b in zip(lrs[10:], lrs[11:])) and lrs[-1] == pytest.approx(1e-5, rel=0.05)
     paper = _cfg(data, tmp_path, schedule="paper")
     assert paper.lr == 1e-4 and {learning_rate(paper, s, 100) for s in (0, 50, 99)} == {1e-4}
-    assert _cfg(data, tmp_path).lr == 2e-3
+    assert _cfg(data, tmp_path).lr == 4e-3
 
 
 def test_a_checkpoint_records_its_attack_profile(data, tmp_path):
