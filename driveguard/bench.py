@@ -66,7 +66,7 @@ def train_bench(
     """
     from driveguard.data import RestorationFrames  # noqa: PLC0415
     from driveguard.losses import get_loss  # noqa: PLC0415
-    from driveguard.train import _StepSampler, _to_device, autocast_dtype, step_batches, train_step  # noqa: PLC0415
+    from driveguard.train import StepSampler, autocast_dtype, step_batches, to_device, train_step  # noqa: PLC0415
 
     device = torch.device("cpu")
     temporal = get_model(model).temporal
@@ -87,13 +87,13 @@ def train_bench(
             dtype = autocast_dtype(precision, device)
             # the first frames in order: the ones whose decoded copies are cached
             n = min(len(frames), (warm + steps) * batch_size * 2)
-            sampler = _StepSampler(0, 0, warm + steps, max(1, n // batch_size), n, batch_size)
+            sampler = StepSampler(0, 0, warm + steps, max(1, n // batch_size), n, batch_size)
             started = None
             for k, batch in enumerate(step_batches(frames, sampler, workers)):
                 if k == warm:  # worker start-up and first allocations are not timed
                     started = time.perf_counter()
                 train_step(
-                    net, _to_device(batch, device), optimizer, scaler, get_loss("ssim-mse"), dtype, 1e-3
+                    net, to_device(batch, device), optimizer, scaler, get_loss("ssim-mse"), dtype, 1e-3
                 )
             seconds = time.perf_counter() - started
             runs.setdefault(f"workers={workers} {precision}", []).append(steps * batch_size / seconds)

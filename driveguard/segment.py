@@ -227,7 +227,10 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         if ckpt.get("model_name") != "segnet":
             raise ValueError(f"{out / LAST} is not a segmentation checkpoint; choose another --out")
         if ckpt.get("arch") != SegNet.arch:
-            raise ValueError(f"{out / LAST} holds an older segmentation model; choose another --out")
+            raise ValueError(
+                f"{out / LAST} holds an older segmentation model (before the 1/4-resolution decoder); "
+                f"delete {out} to train a new one there, or choose another --out"
+            )
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         step, best, metrics = ckpt["step"], ckpt["best_val"], ckpt["metrics"]

@@ -133,7 +133,7 @@ def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
     return None
 
 
-class _StepSampler(torch.utils.data.Sampler):
+class StepSampler(torch.utils.data.Sampler):
     """The batches of steps start..total-1, as (epoch, index) keys; this rank's shard of each."""
 
     def __init__(self, seed, start, total, steps_per_epoch, n, batch_size, rank=0, world=1) -> None:
@@ -170,7 +170,7 @@ def _worker_init(_: int) -> None:
     cv2.setNumThreads(1)  # the training process has the cores; a worker makes samples on one
 
 
-def step_batches(data, sampler: _StepSampler, workers: int):
+def step_batches(data, sampler: StepSampler, workers: int):
     """The training batches, made `workers` processes ahead (0: in this process), in step order.
 
     Workers are spawned, not forked: OpenCV's thread pool does not survive a fork (a forked
@@ -208,7 +208,7 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
     memory = torch.channels_last if device.type == "cpu" else torch.contiguous_format
     return {k: v.to(device, memory_format=memory) if v.ndim == 4 else v.to(device) for k, v in batch.items()}
 
@@ -365,12 +365,12 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     )
     model.train()
     started, images, validating = time.perf_counter(), 0, 0.0  # images/s leaves validation out
-    sampler = _StepSampler(cfg.seed, step, total, steps_per_epoch, len(data), cfg.batch_size, rank, world)
+    sampler = StepSampler(cfg.seed, step, total, steps_per_epoch, len(data), cfg.batch_size, rank, world)
     for batch in step_batches(data, sampler, cfg.workers):  # this rank's shard of each batch
         epoch = step // steps_per_epoch
         loss = train_step(
             net,
-            _to_device(batch, device),
+            to_device(batch, device),
             optimizer,
             scaler,
             loss_fn,

@@ -13,8 +13,8 @@ from driveguard.data import RestorationFrames
 from driveguard.train import (
     LAST,
     LOG,
+    StepSampler,
     TrainConfig,
-    _StepSampler,
     config_from_checkpoint,
     learning_rate,
     step_batches,
@@ -91,7 +91,7 @@ def test_two_steps_then_resume_for_two_equals_four_steps(data, tmp_path):
 
 def test_batches_made_by_workers_are_the_batches_made_in_process(data):
     frames = RestorationFrames(data, "train", temporal=True, crop=(64, 32), augment=True, seed=1)
-    sampler = _StepSampler(1, 1, 5, 2, len(frames), 2)  # steps 1-4, crossing into epoch 2
+    sampler = StepSampler(1, 1, 5, 2, len(frames), 2)  # steps 1-4, crossing into epoch 2
     inline = list(step_batches(frames, sampler, 0))
     ahead = list(step_batches(frames, sampler, 2))
     assert len(inline) == len(ahead) == 4
