@@ -74,19 +74,18 @@ def train_bench(
     runs: dict[str, list[float]] = {}
     for _ in range(repeats):
         for workers, precision in setups:
-            # training after its first epoch: every frame it needs is decoded already
+            # training after its first epoch: the first n items' frames are decoded already,
+            # and the steps draw from those items only
             frames = RestorationFrames(data, "train", temporal=temporal, crop=crop, augment=True, cache=True)
-            for i in range(min(len(frames), (warm + steps) * batch_size * 2)):
-                episode, index = frames.items[i]
-                frames.cache.load(episode, index)
-                frames.cache.load(episode, index - 1) if temporal else None
+            n = min(len(frames), (warm + steps) * batch_size * 2)
+            for episode, index in frames.items[:n]:
+                for i in (index - 1, index) if temporal else (index,):
+                    frames.cache.load(episode, i)
             torch.manual_seed(0)
             net = get_model(model).to(memory_format=torch.channels_last).train()
             optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
             scaler = torch.amp.GradScaler("cuda", enabled=False)
             dtype = autocast_dtype(precision, device)
-            # the first frames in order: the ones whose decoded copies are cached
-            n = min(len(frames), (warm + steps) * batch_size * 2)
             sampler = StepSampler(0, 0, warm + steps, max(1, n // batch_size), n, batch_size)
             started = None
             for k, batch in enumerate(step_batches(frames, sampler, workers)):

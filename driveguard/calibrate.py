@@ -20,7 +20,7 @@ import numpy as np
 
 from driveguard.data import RestorationFrames
 from driveguard.degrade import LEVELS, Profile
-from driveguard.evaluate import PAPER_TABLE2
+from driveguard.evaluate import PAPER_TABLE2, _image
 from driveguard.filters import choose_parameters, get_filter
 from driveguard.metrics import image_metrics
 
@@ -66,7 +66,7 @@ def filter_scores(data: str, profile: Profile, *, frames: int = 16, seed: int = 
     """Median and bilateral PSNR and SSIM on val frames attacked by `profile`, per level."""
     tune = RestorationFrames(data, "val", level=2, seed=seed + 1, limit=6, attacks=profile)
     samples = [
-        (_hwc(s["degraded"]), _hwc(s["clean"]), None) for s in (tune[i] for i in range(min(6, len(tune))))
+        (_image(s["degraded"]), _image(s["clean"]), None) for s in (tune[i] for i in range(min(6, len(tune))))
     ]
     params = {f: choose_parameters(f, samples) for f in FILTERS}
     filters = {f: get_filter(f, **params[f]) for f in FILTERS}
@@ -77,7 +77,7 @@ def filter_scores(data: str, profile: Profile, *, frames: int = 16, seed: int = 
         sums = {f: {"psnr": 0.0, "ssim": 0.0} for f in (*FILTERS, "attacked")}
         for index in range(n):
             s = val[index]
-            degraded, clean = _hwc(s["degraded"]), _hwc(s["clean"])
+            degraded, clean = _image(s["degraded"]), _image(s["clean"])
             outputs = {"attacked": degraded, **{f: fn(degraded) for f, fn in filters.items()}}
             for name, img in outputs.items():
                 m = image_metrics(img, clean)
@@ -130,7 +130,3 @@ def format_table(rows: list[dict[str, Any]], average: str = "levels 1-4", top: i
             f"| {r['distance'][average]:.3f} |"
         )
     return "\n".join(lines) + "\n"
-
-
-def _hwc(t) -> np.ndarray:
-    return np.ascontiguousarray(t.numpy().transpose(1, 2, 0))

@@ -103,8 +103,8 @@ def get_profile(name: str | Profile) -> Profile:
     return PROFILES[name]
 
 
-def variance(level: int, profile: str | Profile = "strong") -> float:
-    """Noise variance on [0, 1] images at `level` under `profile` (strong: sigma^2 / 100)."""
+def variance(level: int, profile: str | Profile = DEFAULT_PROFILE) -> float:
+    """Noise variance on [0, 1] images at `level` under `profile` (both named: sigma^2 / 100)."""
     return get_profile(profile).variance(level)
 
 

@@ -217,20 +217,11 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     step, best, metrics = 0, -math.inf, {}
     if resume:
-        ckpt = (
-            torch.load(out / LAST, map_location=device, weights_only=False)
-            if (out / LAST).is_file()
-            else None
-        )
-        if ckpt is None:
+        if not (out / LAST).is_file():
             raise FileNotFoundError(f"nothing to resume: {out / LAST} does not exist")
-        if ckpt.get("model_name") != "segnet":
-            raise ValueError(f"{out / LAST} is not a segmentation checkpoint; choose another --out")
-        if ckpt.get("arch") != SegNet.arch:
-            raise ValueError(
-                f"{out / LAST} holds an older segmentation model (before the 1/4-resolution decoder); "
-                f"delete {out} to train a new one there, or choose another --out"
-            )
+        ckpt = _segnet_checkpoint(
+            out / LAST, device, f"delete {out} to train a new one there, or choose another --out"
+        )
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         step, best, metrics = ckpt["step"], ckpt["best_val"], ckpt["metrics"]
@@ -291,20 +282,28 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     return metrics
 
 
+def _segnet_checkpoint(path: Path, device: torch.device, fix: str) -> dict[str, Any]:
+    """The checkpoint at `path`, refused when it is not of this SegNet (`fix` says what to do)."""
+    ckpt = torch.load(path, map_location=device, weights_only=False)
+    if ckpt.get("model_name") != "segnet":
+        raise ValueError(f"{path} is a {ckpt.get('model_name')} checkpoint, not a segmentation model")
+    if ckpt.get("arch") != SegNet.arch:
+        raise ValueError(
+            f"{path} holds an older segmentation model ({ckpt.get('arch') or 'deeplabv3-sep'}, "
+            f"before the 1/4-resolution decoder); {fix}"
+        )
+    return ckpt
+
+
 def load_segnet(run: str | Path, device: torch.device) -> SegNet:
     path = Path(run) / BEST if (Path(run) / BEST).is_file() else Path(run) / LAST
     if not path.is_file():
         raise FileNotFoundError(
             f"{run} holds no segmentation checkpoint; train one with `driveguard train-seg`"
         )
-    ckpt = torch.load(path, map_location=device, weights_only=False)
-    if ckpt.get("model_name") != "segnet":
-        raise ValueError(f"{path} is a {ckpt.get('model_name')} checkpoint, not a segmentation model")
-    if ckpt.get("arch") != SegNet.arch:
-        raise ValueError(
-            f"{path} holds an older segmentation model ({ckpt.get('arch') or 'deeplabv3-sep'}); "
-            f"train a new one with `driveguard train-seg --out {run}-new` (or delete {run})"
-        )
+    ckpt = _segnet_checkpoint(
+        path, device, f"train a new one with `driveguard train-seg --out {run}-new` (or delete {run})"
+    )
     model = SegNet().to(device)
     model.load_state_dict(ckpt["model"])
     return model.eval()

@@ -367,23 +367,15 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     started, images, validating = time.perf_counter(), 0, 0.0  # images/s leaves validation out
     sampler = StepSampler(cfg.seed, step, total, steps_per_epoch, len(data), cfg.batch_size, rank, world)
     for batch in step_batches(data, sampler, cfg.workers):  # this rank's shard of each batch
-        epoch = step // steps_per_epoch
-        loss = train_step(
-            net,
-            to_device(batch, device),
-            optimizer,
-            scaler,
-            loss_fn,
-            amp_dtype,
-            learning_rate(cfg, step, total),
-        )
+        epoch, lr = step // steps_per_epoch, learning_rate(cfg, step, total)
+        loss = train_step(net, to_device(batch, device), optimizer, scaler, loss_fn, amp_dtype, lr)
         step += 1
         images += len(batch["clean"]) * world
         bar.update(1)
         seconds = time.perf_counter() - started - validating
         bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{images / seconds:.1f}")
         end_of_epoch = step % steps_per_epoch == 0 or step == total
-        row = {"step": step, "epoch": epoch, "loss": loss.item(), "lr": learning_rate(cfg, step - 1, total)}
+        row = {"step": step, "epoch": epoch, "loss": loss.item(), "lr": lr}
         if end_of_epoch and rank == 0:
             t0 = time.perf_counter()
             metrics = validate(model, cfg.data, temporal, device, cfg.val_frames, cfg.seed, cfg.attacks)

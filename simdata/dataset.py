@@ -48,6 +48,14 @@ def depth_from_png(png: np.ndarray) -> np.ndarray:
     return png.astype(np.float32) * DEPTH_UNIT_M
 
 
+# layer -> (folder, decoding of its PNG), as Dataset.load_frame returns them
+_LAYERS = {
+    "rgb": (RGB_DIR, lambda png: png),
+    "labels": (LABELS_DIR, lambda png: png),
+    "depth": (DEPTH_DIR, depth_from_png),
+}
+
+
 def _write_png(path: Path, image: np.ndarray) -> None:
     if image.ndim == 3:
         image = image[:, :, ::-1]  # OpenCV writes BGR
@@ -299,18 +307,15 @@ class Dataset:
         """rgb (H, W, 3) uint8, labels (H, W) uint8, depth (H, W) float32 metres (or `layers` of them)."""
         if not 0 <= index < episode.n_frames:
             raise IndexError(f"frame {index} is outside {episode.key} (0..{episode.n_frames - 1})")
-        unknown = set(layers) - {"rgb", "labels", "depth"}
+        unknown = set(layers) - set(_LAYERS)
         if unknown:
-            raise ValueError(f"unknown layers {sorted(unknown)}; valid: rgb, labels, depth")
+            raise ValueError(f"unknown layers {sorted(unknown)}; valid: {', '.join(_LAYERS)}")
         name = FRAME_PNG.format(index=index)
-        out = {}
-        if "rgb" in layers:
-            out["rgb"] = read_png(episode.path / RGB_DIR / name)
-        if "labels" in layers:
-            out["labels"] = read_png(episode.path / LABELS_DIR / name)
-        if "depth" in layers:
-            out["depth"] = depth_from_png(read_png(episode.path / DEPTH_DIR / name))
-        return out
+        return {
+            layer: decode(read_png(episode.path / folder / name))
+            for layer, (folder, decode) in _LAYERS.items()
+            if layer in layers
+        }
 
     def pairs(self, split: str | None = None):
         """(episode, previous index, current index) for every consecutive pair within an episode."""
