@@ -15,19 +15,16 @@ import numpy as np
 
 from simdata.geometry import MeshData, add_box, add_cylinder, add_sphere, transform
 
-VEHICLE_PARTS = (
-    "body",
-    "glass",
-    "tyre",
-    "headlight",
-    "taillight",
-    "headlight_lit",
-    "taillight_lit",
-    "shadow",
-)
-# drawn only while lit; slightly larger than the unlit lights so they cover them
-LIT_PARTS = ("headlight_lit", "taillight_lit")
+VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "shadow")
 PERSON_PARTS = ("shirt", "trousers", "skin")
+# Lamps glow in the colour pass only, chosen per vehicle by bits of its pose (see
+# simdata.render): the same geometry is drawn lit or unlit, so weather and braking never
+# change labels or depth.
+HEADLIGHTS_ON, TAILLIGHTS_ON = 1, 2
+# the body stops this far inside each end of the vehicle's 3D box, and the lamps stand
+# 5 mm proud of it, so nothing sticks out of the box
+BODY_INSET_M = 0.02
+LAMP_DEPTH_M = 0.05
 
 # Car paints, sRGB 0..1: mostly greys, whites and blacks, as on real streets.
 PAINTS = np.array(
@@ -89,19 +86,20 @@ def _wheel(mesh: MeshData, x: float, y: float, z: float, radius: float, width: f
 
 
 def _lights(parts: dict[str, MeshData], length: float, width: float, z: float, size: float = 0.18) -> None:
+    # `length` is the body's: the lamps' faces stand 5 mm proud of its ends
+    x = length / 2.0 + 0.005 - LAMP_DEPTH_M / 2.0
     for side in (-1, 1):
         y = side * (width / 2.0 - 0.25)
-        add_box(parts["headlight"], (length / 2.0, y, z), (0.06, 0.35, size))
-        add_box(parts["taillight"], (-length / 2.0, y, z), (0.06, 0.3, size))
-        add_box(parts["headlight_lit"], (length / 2.0, y, z), (0.08, 0.37, size + 0.02))
-        add_box(parts["taillight_lit"], (-length / 2.0, y, z), (0.08, 0.32, size + 0.02))
+        add_box(parts["headlight"], (x, y, z), (LAMP_DEPTH_M, 0.35, size))
+        add_box(parts["taillight"], (-x, y, z), (LAMP_DEPTH_M, 0.3, size))
 
 
 @lru_cache(maxsize=64)
 def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -> dict[str, MeshData]:
     """The parts of a vehicle of `kind` (passenger, van, bus, truck, or any other SUMO type)."""
     parts = {name: MeshData() for name in VEHICLE_PARTS}
-    L, W, H = length_m, width_m, height_m
+    # L: the body's length, inside the box (its lamps and tyres stay inside too)
+    L, W, H = length_m - 2.0 * BODY_INSET_M, width_m, height_m
     bottom = -H / 2.0
     wheel_r = 0.32 if kind in ("passenger", "van") else 0.48
     clearance = 0.18 if kind == "passenger" else 0.3
@@ -156,6 +154,12 @@ def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -
     )
     _lights(parts, L, W, z_lower + h_lower * 0.7)
     return parts
+
+
+def bounds(parts: dict[str, MeshData]) -> np.ndarray:
+    """(2, 3) lower and upper corners of all of a shape's parts."""
+    points = np.concatenate([np.concatenate(p.positions) for p in parts.values() if not p.empty])
+    return np.stack([points.min(axis=0), points.max(axis=0)])
 
 
 @lru_cache(maxsize=4)

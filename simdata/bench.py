@@ -11,11 +11,11 @@ from typing import Any
 
 from simdata.camera import Camera
 from simdata.dataset import EpisodeWriter
-from simdata.episode import load_world, open_traffic
+from simdata.episode import annotate, load_world, open_traffic
 from simdata.towns import build_town, plan_towns
 from simdata.weather import lighting, preset
 
-STAGES = ("sim", "scene", "labels_depth", "rgb", "weather", "png")
+STAGES = ("sim", "scene", "labels_depth", "rgb", "antialias", "weather", "annotate", "png")
 
 
 def run_bench(
@@ -24,8 +24,10 @@ def run_bench(
     town_dir: Path | None = None,
     weather: str = "ClearNoon",
     warmup_frames: int = 5,
+    antialias: str = "fxaa",
 ) -> dict[str, Any]:
-    """Time `frames` frames of sim step + render (+ PNG writing, reported apart). Returns the figures."""
+    """Time `frames` frames of sim step + render + annotation (+ PNG writing, reported
+    apart), as `simdata record` makes them. Returns the figures."""
     from simdata.render import Renderer, select_platform  # noqa: PLC0415
 
     if frames < 1:
@@ -42,7 +44,7 @@ def run_bench(
         per_frame: dict[str, list[float]] = {stage: [] for stage in STAGES}
         with (
             open_traffic(Path(town_dir), info, 1, 0.1, 60.0) as sim,
-            Renderer(world, atlas, camera) as renderer,
+            Renderer(world, atlas, camera, antialias=antialias) as renderer,
             EpisodeWriter(tmp / "episode") as writer,
         ):
             sim.add_ego()
@@ -52,17 +54,19 @@ def run_bench(
                 t1 = time.perf_counter()
                 timings: dict[str, float] = {}
                 e = snap.ego
-                frame = renderer.render(
-                    snap, camera.pose(e.center[0], e.center[1], e.yaw_rad), light, timings=timings
-                )
+                pose = camera.pose(e.center[0], e.center[1], e.yaw_rad)
+                frame = renderer.render(snap, pose, light, timings=timings)
                 t2 = time.perf_counter()
-                writer.add_frame(frame.rgb, frame.labels, frame.depth, {})
+                meta = {"actors": annotate(frame, camera, pose)}
                 t3 = time.perf_counter()
+                writer.add_frame(frame.rgb, frame.labels, frame.depth, meta, instances=frame.instances)
+                t4 = time.perf_counter()
                 if index >= warmup_frames:
                     per_frame["sim"].append(t1 - t0)
-                    for stage in ("scene", "labels_depth", "rgb", "weather"):
+                    for stage in ("scene", "labels_depth", "rgb", "antialias", "weather"):
                         per_frame[stage].append(timings[stage])
-                    per_frame["png"].append(t3 - t2)
+                    per_frame["annotate"].append(t3 - t2)
+                    per_frame["png"].append(t4 - t3)
         loop = [sum(per_frame[s][i] for s in STAGES if s != "png") for i in range(frames)]
     ms = {stage: round(1000 * statistics.median(v), 2) for stage, v in per_frame.items()}
     return {
@@ -71,6 +75,7 @@ def run_bench(
         "platform": select_platform(),
         "town": info["style"],
         "weather": weather,
+        "antialias": antialias,
         "median_ms": ms,
         "fps_sim_render": round(1.0 / statistics.median(loop), 1),
         "fps_with_png": round(1.0 / statistics.median([a + b for a, b in zip(loop, per_frame["png"])]), 1),
@@ -81,7 +86,8 @@ def run_bench(
 def format_report(result: dict[str, Any]) -> str:
     lines = [
         f"simdata bench {result['size']}, {result['frames']} frames, {result['platform']}, "
-        f"town {result['town']}, {result['weather']}"
+        f"town {result['town']}, {result['weather']}, "
+        f"anti-aliasing {result.get('antialias', 'none')}"
     ]
     for stage, value in result["median_ms"].items():
         lines.append(f"  {stage:13s} {value:8.2f} ms")

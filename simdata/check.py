@@ -18,6 +18,7 @@ from simdata.dataset import (
     EPISODES_DIR,
     FRAME_PNG,
     FRAMES_JSONL,
+    INSTANCES_DIR,
     LABELS_DIR,
     RGB_DIR,
     SPLITS,
@@ -37,6 +38,47 @@ class Report:
     @property
     def ok(self) -> bool:
         return not self.problems
+
+
+ACTOR_CLASSES = ("Vehicles", "Pedestrian")
+
+
+def verify_instances(labels: np.ndarray, instances: np.ndarray, actors: list[dict[str, Any]]) -> list[str]:
+    """What breaks the annotation rule in one frame: every Vehicles or Pedestrian pixel has the
+    instance id of one actor listed in `actors` with that class, no other pixel has an id, and
+    each listed actor's `pixels` is its number of instance pixels. [] when all holds."""
+    problems = []
+    actor_class = np.isin(labels, [classes.ID[c] for c in ACTOR_CLASSES])
+    unowned = int((actor_class & (instances == 0)).sum())
+    if unowned:
+        problems.append(f"{unowned} Vehicles/Pedestrian pixel(s) with no instance id")
+    stray = int((~actor_class & (instances > 0)).sum())
+    if stray:
+        problems.append(f"{stray} pixel(s) with an instance id but not of class Vehicles/Pedestrian")
+    listed = {a.get("instance"): a for a in actors}
+    pairs, counts = np.unique(
+        instances[instances > 0].astype(np.int64) * 256 + labels[instances > 0], return_counts=True
+    )
+    seen: dict[int, int] = {}
+    for pair, count in zip(pairs.tolist(), counts.tolist(), strict=True):
+        iid, cid = divmod(pair, 256)
+        seen[iid] = seen.get(iid, 0) + count
+        actor = listed.get(iid)
+        if actor is None:
+            problems.append(f"instance {iid} ({count} px) is not listed in frames.jsonl")
+        elif classes.ID.get(actor.get("class")) != cid:
+            label = classes.CLASSES[cid].name if cid < classes.N_CLASSES else cid
+            problems.append(
+                f"instance {iid} ({actor.get('id')}) is listed as {actor.get('class')} but "
+                f"{count} of its pixels are labelled {label}"
+            )
+    for iid, actor in listed.items():
+        if actor.get("pixels", 0) != seen.get(iid, 0):
+            problems.append(
+                f"actor {actor.get('id')} (instance {iid}) lists {actor.get('pixels')} pixels, "
+                f"its instance has {seen.get(iid, 0)}"
+            )
+    return problems
 
 
 def _read(path: Path) -> np.ndarray | None:
@@ -97,6 +139,14 @@ def _check_episode(
     )
     if len(lines) != n:
         report.problems.append(f"{ep / FRAMES_JSONL}: {len(lines)} lines for {n} frames")
+    frames_meta = []
+    for number, line in enumerate(lines):
+        try:
+            frames_meta.append(json.loads(line))
+        except json.JSONDecodeError as err:
+            report.problems.append(f"{ep / FRAMES_JSONL}: line {number + 1} is not JSON: {err}")
+            frames_meta.append({})
+    has_instances = int(meta.get("format_version", 1)) >= 2
     kind = meta.get("weather", {}).get("kind", "?")
     kind = kind if kind == "dynamic" else meta.get("weather", {}).get("preset", kind)
     report.weather[kind] = report.weather.get(kind, 0) + 1
@@ -124,6 +174,19 @@ def _check_episode(
             )
         if depth.shape != (height, width) or depth.dtype != np.uint16:
             report.problems.append(f"{ep / DEPTH_DIR / name}: {depth.dtype} {depth.shape}, expected uint16")
+        if has_instances:
+            instances = _read(ep / INSTANCES_DIR / name)
+            if instances is None:
+                report.problems.append(f"{ep / INSTANCES_DIR / name}: missing or unreadable")
+            elif instances.shape != (height, width) or instances.dtype != np.uint16:
+                report.problems.append(
+                    f"{ep / INSTANCES_DIR / name}: {instances.dtype} {instances.shape}, expected uint16"
+                )
+            else:
+                actors = frames_meta[index].get("actors", []) if index < len(frames_meta) else []
+                report.problems.extend(
+                    f"{ep / INSTANCES_DIR / name}: {p}" for p in verify_instances(labels, instances, actors)
+                )
         pixels[split] += np.bincount(labels.ravel(), minlength=256)
         good += 1
     extra = sorted(p.name for p in (ep / RGB_DIR).glob("*.png"))[n:] if (ep / RGB_DIR).is_dir() else []

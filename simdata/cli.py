@@ -13,6 +13,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from simdata import __version__
+from simdata.antialias import ANTIALIAS_MODES
 from simdata.recipe import styles
 from simdata.sumo import SumoError
 
@@ -237,6 +238,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         frames=args.frames,
         town_dir=Path(args.town) if args.town else None,
         weather=args.weather,
+        antialias=args.antialias,
     )
     print(format_report(result))
     return 0
@@ -322,7 +324,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--warmup-s", type=float, default=120.0, help="traffic seconds before frame 0 (default 120)"
     )
-    p.add_argument("--antialias", action="store_true", help="4x multisampled RGB (slower)")
+    p.add_argument(
+        "--antialias",
+        choices=ANTIALIAS_MODES,
+        default="fxaa",
+        help="anti-aliasing of RGB: fxaa (default), msaa (4x multisampling; twice the colour "
+        "pass on a CPU), none. Labels, depth and instances are exact whichever",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing episode folder")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_record)
@@ -400,6 +408,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=positive_int, default=100, metavar="N")
     p.add_argument("--town", metavar="TOWN_DIR", help="a built town (default: a fresh downtown)")
     p.add_argument("--weather", default="ClearNoon", metavar="PRESET")
+    p.add_argument(
+        "--antialias",
+        choices=ANTIALIAS_MODES,
+        default="fxaa",
+        help="anti-aliasing of RGB, as `simdata record --antialias` (default fxaa)",
+    )
     p.add_argument(
         "--env",
         choices=("town", "highway3d"),

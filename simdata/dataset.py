@@ -1,4 +1,4 @@
-"""The on-disk dataset format (v1): paths, an episode writer that never leaves half an episode, a reader.
+"""The on-disk dataset format (v2): paths, an episode writer that never leaves half an episode, a reader.
 
 No SUMO and no OpenGL here: driveguard reads datasets through this module alone.
 
@@ -8,6 +8,10 @@ No SUMO and no OpenGL here: driveguard reads datasets through this module alone.
         rgb/000000.png     (H, W, 3) uint8
         labels/000000.png  (H, W) uint8 class ids
         depth/000000.png   (H, W) uint16 centimetres, 0 where nothing was drawn (sky)
+        instances/000000.png (H, W) uint16 instance ids, 0 where no actor is drawn; each
+                           id is the "instance" of one actor in that frame's frames.jsonl
+
+Format v1 (no instances/) is still read.
 """
 
 from __future__ import annotations
@@ -25,10 +29,11 @@ import numpy as np
 
 from simdata.folders import move_into_place, staging_dir
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_FORMATS = (1, 2)  # v1 has no instances/
 EPISODE_JSON = "episode.json"
 FRAMES_JSONL = "frames.jsonl"
-RGB_DIR, LABELS_DIR, DEPTH_DIR = "rgb", "labels", "depth"
+RGB_DIR, LABELS_DIR, DEPTH_DIR, INSTANCES_DIR = "rgb", "labels", "depth", "instances"
 FRAME_PNG = "{index:06d}.png"
 DEPTH_UNIT_M = 0.01  # depth PNGs hold centimetres
 MAX_DEPTH_M = 65535 * DEPTH_UNIT_M
@@ -53,6 +58,7 @@ _LAYERS = {
     "rgb": (RGB_DIR, lambda png: png),
     "labels": (LABELS_DIR, lambda png: png),
     "depth": (DEPTH_DIR, depth_from_png),
+    "instances": (INSTANCES_DIR, lambda png: png),
 }
 
 
@@ -87,7 +93,7 @@ class EpisodeWriter:
     def __init__(self, final: str | Path) -> None:
         self.final = Path(final)
         self.tmp = staging_dir(self.final)
-        for sub in (RGB_DIR, LABELS_DIR, DEPTH_DIR):
+        for sub in (RGB_DIR, LABELS_DIR, DEPTH_DIR, INSTANCES_DIR):
             (self.tmp / sub).mkdir()
         self._frames = open(self.tmp / FRAMES_JSONL, "w", encoding="utf-8")  # noqa: SIM115
         self.n_frames = 0
@@ -95,15 +101,26 @@ class EpisodeWriter:
         self._done = False
 
     def add_frame(
-        self, rgb: np.ndarray, labels: np.ndarray, depth_m: np.ndarray, meta: dict[str, Any]
+        self,
+        rgb: np.ndarray,
+        labels: np.ndarray,
+        depth_m: np.ndarray,
+        meta: dict[str, Any],
+        *,
+        instances: np.ndarray,
     ) -> None:
-        """Append frame `n_frames`: rgb (H, W, 3) uint8, labels (H, W) uint8, depth (H, W) metres."""
+        """Append frame `n_frames`: rgb (H, W, 3) uint8, labels (H, W) uint8, depth (H, W)
+        metres, instances (H, W) uint16 (0: no actor)."""
         if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
             raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.dtype} {rgb.shape}")
         if labels.dtype != np.uint8 or labels.shape != rgb.shape[:2]:
             raise ValueError(f"labels must be (H, W) uint8 matching rgb, got {labels.dtype} {labels.shape}")
         if depth_m.shape != rgb.shape[:2]:
             raise ValueError(f"depth must be (H, W) matching rgb, got {depth_m.shape}")
+        if instances.dtype != np.uint16 or instances.shape != rgb.shape[:2]:
+            raise ValueError(
+                f"instances must be (H, W) uint16 matching rgb, got {instances.dtype} {instances.shape}"
+            )
         if self._shape is None:
             self._shape = rgb.shape[:2]
         elif self._shape != rgb.shape[:2]:
@@ -112,6 +129,7 @@ class EpisodeWriter:
         _write_png(self.tmp / RGB_DIR / name, rgb)
         _write_png(self.tmp / LABELS_DIR / name, labels)
         _write_png(self.tmp / DEPTH_DIR / name, depth_to_png(depth_m))
+        _write_png(self.tmp / INSTANCES_DIR / name, instances)
         self._frames.write(json.dumps({"index": self.n_frames, **meta}, sort_keys=True) + "\n")
         self.n_frames += 1
 
@@ -164,6 +182,14 @@ def default_splits(towns: list[str]) -> dict[str, list[str]]:
     return {"train": towns[:-2], "val": [towns[-2]], "test": [towns[-1]]}
 
 
+def _unsupported(version: Any) -> str:
+    return (
+        f"dataset format version {version!r} is not supported (this simdata reads formats "
+        f"{', '.join(map(str, READABLE_FORMATS))} and writes {FORMAT_VERSION}); regenerate it "
+        "with this version of simdata"
+    )
+
+
 @dataclass(frozen=True)
 class DatasetInfo:
     """info.json: what a dataset is and how it was made."""
@@ -180,11 +206,8 @@ class DatasetInfo:
     complete: bool = False
 
     def __post_init__(self) -> None:
-        if self.format_version != FORMAT_VERSION:
-            raise ValueError(
-                f"dataset format version {self.format_version} is not supported (this is "
-                f"format {FORMAT_VERSION}); regenerate it with this version of simdata"
-            )
+        if self.format_version not in READABLE_FORMATS:
+            raise ValueError(_unsupported(self.format_version))
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
         unknown = sorted(set(self.splits) - set(SPLITS))
@@ -204,11 +227,8 @@ class DatasetInfo:
     def from_dict(cls, data: dict[str, Any]) -> DatasetInfo:
         if not isinstance(data, dict) or "format_version" not in data:
             raise ValueError("not a dataset info.json: it has no format_version")
-        if data["format_version"] != FORMAT_VERSION:
-            raise ValueError(
-                f"dataset format version {data['format_version']!r} is not supported (this is "
-                f"format {FORMAT_VERSION}); regenerate it with this version of simdata"
-            )
+        if data["format_version"] not in READABLE_FORMATS:
+            raise ValueError(_unsupported(data["format_version"]))
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
@@ -238,6 +258,7 @@ class EpisodeRef:
     split: str
     path: Path
     n_frames: int
+    format_version: int = FORMAT_VERSION
 
     @property
     def key(self) -> str:
@@ -245,7 +266,7 @@ class EpisodeRef:
 
 
 class Dataset:
-    """Reads a dataset in format v1: towns, splits, episodes, frames and consecutive pairs."""
+    """Reads a dataset (format v1 or v2): towns, splits, episodes, frames and consecutive pairs."""
 
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
@@ -287,6 +308,7 @@ class Dataset:
                         split=self.info.split_of(t),
                         path=ep,
                         n_frames=int(meta["n_frames"]),
+                        format_version=int(meta.get("format_version", 1)),
                     )
                 )
         return out
@@ -304,12 +326,18 @@ class Dataset:
     def load_frame(
         episode: EpisodeRef, index: int, layers: tuple[str, ...] = ("rgb", "labels", "depth")
     ) -> dict[str, np.ndarray]:
-        """rgb (H, W, 3) uint8, labels (H, W) uint8, depth (H, W) float32 metres (or `layers` of them)."""
+        """rgb (H, W, 3) uint8, labels (H, W) uint8, depth (H, W) float32 metres (or `layers`
+        of them, which may also name instances: (H, W) uint16, format v2 only)."""
         if not 0 <= index < episode.n_frames:
             raise IndexError(f"frame {index} is outside {episode.key} (0..{episode.n_frames - 1})")
         unknown = set(layers) - set(_LAYERS)
         if unknown:
             raise ValueError(f"unknown layers {sorted(unknown)}; valid: {', '.join(_LAYERS)}")
+        if "instances" in layers and episode.format_version < 2:
+            raise ValueError(
+                f"episode {episode.key} is format v{episode.format_version}, which has no "
+                "instance ids; regenerate it with this version of simdata"
+            )
         name = FRAME_PNG.format(index=index)
         return {
             layer: decode(read_png(episode.path / folder / name))

@@ -14,19 +14,17 @@ from typing import Any
 
 import numpy as np
 
-from simdata import __version__, classes
+from simdata import __version__
+from simdata.antialias import ANTIALIAS_MODES
 from simdata.camera import Camera
 from simdata.dataset import EpisodeWriter
 from simdata.materials import build_atlas, build_materials
 from simdata.network import read_network
 from simdata.recipe import Recipe
 from simdata.towns import NET_FILE, SUMOCFG_FILE, is_highway_town, read_town
-from simdata.traffic import Simulation, Snapshot
+from simdata.traffic import Simulation
 from simdata.weather import PRESETS, DynamicWeather, WeatherParameters, lighting, preset
 from simdata.world import World, build_world
-
-ACTOR_RANGE_M = 120.0
-MIN_VISIBLE_PX = 12
 
 
 @dataclass(frozen=True)
@@ -46,7 +44,9 @@ class RecordConfig:
     seed: int = 0
     # traffic runs this long before the first frame, so the streets are busy
     warmup_s: float = 120.0
-    antialias: bool = False
+    # how the colour pass is anti-aliased: fxaa | msaa | none (simdata.render); labels,
+    # depth and instances are exact whichever
+    antialias: str = "fxaa"
 
     def __post_init__(self) -> None:
         if self.frames < 1:
@@ -67,6 +67,8 @@ class RecordConfig:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.warmup_s < 0:
             raise ValueError(f"warmup_s must be >= 0, got {self.warmup_s}")
+        if self.antialias not in ANTIALIAS_MODES:
+            raise ValueError(f"antialias must be one of {', '.join(ANTIALIAS_MODES)}, got {self.antialias!r}")
 
     def camera(self) -> Camera:
         return Camera(self.width, self.height, fov_deg=self.fov_deg, mount_height_m=self.mount_height_m)
@@ -145,57 +147,57 @@ def _box_corners(center, size, yaw: float) -> np.ndarray:
     return np.column_stack([center[0] + c * dx - s * dy, center[1] + s * dx + c * dy, center[2] + dz])
 
 
-def visible_actors(
-    snapshot: Snapshot, camera: Camera, pose: np.ndarray, labels: np.ndarray, depth: np.ndarray
-) -> list[dict[str, Any]]:
-    """Vehicles and persons seen in this frame: id, class, 3D box, 2D box (x0, y0, x1, y1) and pixels.
+# the 12 edges of a box, as pairs of _box_corners indices
+_BOX_EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
 
-    An actor counts as visible when at least MIN_VISIBLE_PX pixels of its class, at its
-    depth, fall inside its projected box.
+
+def box2d(camera: Camera, pose: np.ndarray, corners: np.ndarray) -> list[int] | None:
+    """The image box (x0, y0, x1, y1) of a 3D box, clipped to the image; the part of the box
+    behind the camera's near plane is cut off first, so a box beside the camera still has one.
+    None when no part of it is in view."""
+    _, z = camera.project(pose, corners)
+    points = [corners[z >= camera.near_m]]
+    for a, b in _BOX_EDGES:
+        if (z[a] - camera.near_m) * (z[b] - camera.near_m) < 0:
+            t = (camera.near_m - z[a]) / (z[b] - z[a])
+            points.append((corners[a] + t * (corners[b] - corners[a]))[None])
+    front = np.concatenate(points)
+    if not len(front):
+        return None
+    uv, _ = camera.project(pose, front)
+    x0, y0 = np.floor(uv.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(uv.max(axis=0)).astype(int)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, camera.width), min(y1, camera.height)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return [int(x0), int(y0), int(x1), int(y1)]
+
+
+def annotate(frame, camera: Camera, pose: np.ndarray) -> list[dict[str, Any]]:
+    """Every actor with at least one pixel in this frame: its instance id, traffic id, class,
+    3D box, 2D box (x0, y0, x1, y1) and pixel count, in the order the renderer drew them.
+
+    One rule: an actor is listed exactly when its instance id is on some pixel, so every
+    Vehicles and Pedestrian pixel belongs to one listed actor, however far or near.
     """
-    ego = snapshot.ego.id if snapshot.ego is not None else None
-    boxes = [
-        (v.id, "Vehicles", v.center, (v.length_m, v.width_m, v.height_m), v.yaw_rad)
-        for v in snapshot.vehicles
-        if v.id != ego
-    ]
-    boxes += [
-        (p.id, "Pedestrian", (p.position[0], p.position[1], 0.875), (0.5, 0.6, 1.75), p.yaw_rad)
-        for p in snapshot.persons
-    ]
-    eye = pose[:3, 3]
+    counts = np.bincount(frame.instances.ravel(), minlength=1)
     out = []
-    h, w = labels.shape
-    for actor_id, class_name, center, size, yaw in boxes:
-        if math.dist(center[:2], eye[:2]) > ACTOR_RANGE_M:
+    for actor in frame.actors:
+        pixels = int(counts[actor.instance]) if actor.instance < len(counts) else 0
+        if pixels == 0:
             continue
-        uv, z = camera.project(pose, _box_corners(center, size, yaw))
-        if (z <= camera.near_m).any():
-            continue
-        x0, y0 = np.floor(uv.min(axis=0)).astype(int)
-        x1, y1 = np.ceil(uv.max(axis=0)).astype(int)
-        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-        if x1 <= x0 or y1 <= y0:
-            continue
-        cid = classes.ID[class_name]
-        window = (
-            (labels[y0:y1, x0:x1] == cid)
-            & (depth[y0:y1, x0:x1] >= z.min() - 1.0)
-            & (depth[y0:y1, x0:x1] <= z.max() + 1.0)
-        )
-        pixels = int(window.sum())
-        if pixels < MIN_VISIBLE_PX:
-            continue
+        box = box2d(camera, pose, _box_corners(actor.center, actor.size, actor.yaw_rad))
         out.append(
             {
-                "id": actor_id,
-                "class": class_name,
+                "instance": actor.instance,
+                "id": actor.id,
+                "class": actor.class_name,
                 "box3d": {
-                    "center": [round(float(c), 3) for c in center],
-                    "size": [round(float(s), 3) for s in size],
-                    "yaw": round(float(yaw), 5),
+                    "center": [round(float(c), 3) for c in actor.center],
+                    "size": [round(float(s), 3) for s in actor.size],
+                    "yaw": round(float(actor.yaw_rad), 5),
                 },
-                "box2d": [int(x0), int(y0), int(x1), int(y1)],
+                "box2d": box,
                 "pixels": pixels,
             }
         )
@@ -211,7 +213,7 @@ def record_episode(
     on_frame: Callable[[int], None] | None = None,
     world: tuple | None = None,
 ) -> Path:
-    """Run a town's traffic with an ego and write one episode folder in format v1."""
+    """Run a town's traffic with an ego and write one episode folder in format v2."""
     from simdata.render import Renderer  # noqa: PLC0415 - keeps OpenGL out of everything else
 
     town_dir, out_dir = Path(town_dir), Path(out_dir)
@@ -246,9 +248,9 @@ def record_episode(
                 },
                 "camera_pose": [[round(float(v), 6) for v in row] for row in pose],
                 "weather": params.to_dict(),
-                "actors": visible_actors(snap, camera, pose, frame.labels, frame.depth),
+                "actors": annotate(frame, camera, pose),
             }
-            writer.add_frame(frame.rgb, frame.labels, frame.depth, meta)
+            writer.add_frame(frame.rgb, frame.labels, frame.depth, meta, instances=frame.instances)
             if on_frame is not None:
                 on_frame(index)
         weather = (

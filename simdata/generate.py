@@ -8,6 +8,7 @@ episodes are skipped on a rerun; partial ones are redone.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import queue as queue_module
 import shutil
@@ -108,18 +109,24 @@ def plan_episodes(config: GenerateConfig, towns: list[str]) -> list[EpisodePlan]
     """Every episode of the dataset with its seed and weather.
 
     In each town, dynamic episodes start from Noon, Sunset and Night in turn, and the preset
-    episodes cycle through the times too, so every split sees day, dusk and night.
+    episodes cycle through the times too, so every split sees day, dusk and night. The
+    dynamic share holds over the whole dataset (the nearest whole number of episodes),
+    spread evenly over the towns in order, so it does not round away town by town.
     """
     plans = []
     n = config.episodes_per_town
-    n_dynamic = int(round(config.dynamic_fraction * n))
+
+    def dynamic(g: int) -> bool:  # episode g of the dataset: does the running share step up?
+        share = config.dynamic_fraction
+        return math.floor((g + 1) * share + 0.5) > math.floor(g * share + 0.5)
+
     for t, town in enumerate(towns):
         rng = np.random.default_rng([config.seed, t])
         for e in range(n):
             time_of_day = TIMES[(e + t) % len(TIMES)]
             weather = str(rng.choice(WEATHERS))
             seed = int(config.seed * 100_000 + t * 1_000 + e)
-            if e < n_dynamic:
+            if dynamic(t * n + e):
                 kind, start = "dynamic", f"{weather}{time_of_day}"
             else:
                 kind, start = f"{weather}{time_of_day}", None

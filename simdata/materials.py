@@ -28,8 +28,6 @@ ACTOR_CELLS = (
     "tyre",
     "headlight",
     "taillight",
-    "headlight_lit",
-    "taillight_lit",
     "trousers0",
     "trousers1",
     "trousers2",
@@ -168,8 +166,6 @@ def build_materials(recipe: Recipe, seed: int = 0) -> dict[str, MaterialSpec]:
         solid((12, 12, 12)),
         solid((200, 200, 190)),
         solid((110, 10, 10)),
-        solid((255, 250, 235)),
-        solid((255, 30, 20)),
         solid((35, 45, 75)),
         solid((25, 25, 25)),
         solid((120, 105, 80)),
@@ -181,8 +177,9 @@ def build_materials(recipe: Recipe, seed: int = 0) -> dict[str, MaterialSpec]:
         solid((255, 170, 20)),
         solid((40, 255, 120)),
     ]
+    # head and tail lamps glow only when a vehicle's pose switches them on (simdata.render)
     actor_glow = (
-        [dark] * 5
+        [dark] * 3
         + [solid((255, 250, 235)), solid((255, 30, 20))]
         + [dark] * 7
         + [solid((255, 30, 20)), solid((255, 170, 20)), solid((40, 255, 120))]

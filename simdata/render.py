@@ -9,6 +9,15 @@ forces one. Draw calls, not triangles, dominate the cost on a software rasterise
 - pyrender runs our own shaders (simdata/shaders): a light forward shader and a label
   pass that reads class ids per vertex, so every label pixel is an exact table id.
 Sky is wherever nothing was drawn, which is where depth is 0.
+
+Each frame draws two passes. The label pass, never multisampled, writes the class id and
+the instance id of every pixel, and the depth. The colour pass draws the same geometry;
+it is anti-aliased afterwards with FXAA along the label pass's silhouettes and creases
+(`antialias="fxaa"`, the default; simdata.antialias), or drawn with 4x multisampling
+(`"msaa"`: twice the cost on a software rasteriser, nearly free on a GPU), or left as it
+is (`"none"`). An actor's instance id and which of its lamps are lit ride in the bottom
+row of its instanced pose, so the same vertices are drawn in both passes whatever the
+weather: weather changes the colour pass only.
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ from importlib import resources
 import numpy as np
 
 from simdata import actors, classes
+from simdata.antialias import ANTIALIAS_MODES, fxaa, geometry_edges
 from simdata.camera import Camera
 from simdata.geometry import MeshData, add_box, cell_origins
 from simdata.materials import ACTOR_CELLS, N_SKINS, N_TROUSERS, Atlas
@@ -42,9 +52,14 @@ POINT_LIGHTS = 6  # street lamps lit near the camera at night
 # our shader divides a light's intensity by 1 + distance^2 [m]
 LAMP_INTENSITY = 18.0
 HEADLIGHT_INTENSITY = 45.0
+# Actors are drawn, and so annotated, this far from the camera (one setting for both)
 VEHICLE_RANGE_M = 150.0
 PERSON_RANGE_M = 80.0
 HEAD_RANGE_M = 90.0
+MSAA_SAMPLES = 4
+# the last vertex-surface channel of actor parts (read by simdata/shaders/mesh.vert)
+PART_CODES = {"paint": 1.0, "headlight": 2.0, "taillight": 3.0}
+MAX_INSTANCES = 65535  # instance ids are uint16; 0 is "no actor"
 _PYRENDER = None
 
 
@@ -124,8 +139,9 @@ def _patch_gl(prenderer) -> None:
     )
 
     def multisample(target, samples, fmt, width, height):
-        active = _ACTIVE[0]
-        storage(target, active._samples if active is not None else samples, fmt, width, height)
+        # pyrender's own framebuffer takes the label pass, which must not be multisampled
+        # (a resolve would blend ids); the colour pass draws into the Renderer's own
+        storage(target, 0 if _ACTIVE[0] is not None else samples, fmt, width, height)
 
     def reusing_depth() -> bool:
         return _ACTIVE[0] is not None and _ACTIVE[0]._reuse_depth
@@ -219,12 +235,28 @@ def _stabilise_osmesa_context_key() -> None:
 
 
 @dataclass(frozen=True)
+class Placed:
+    """An actor drawn in a frame: its instance id, its traffic id and class, and its 3D box."""
+
+    instance: int
+    id: str
+    class_name: str
+    center: tuple[float, float, float]
+    size: tuple[float, float, float]
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
 class Frame:
-    """One rendered view. rgb (H, W, 3) uint8; labels (H, W) uint8 class ids; depth (H, W) float32 m."""
+    """One rendered view. rgb (H, W, 3) uint8; labels (H, W) uint8 class ids; depth (H, W)
+    float32 m; instances (H, W) uint16, the `Placed.instance` of the actor each pixel shows
+    (0: none); actors, every actor drawn."""
 
     rgb: np.ndarray
     labels: np.ndarray
     depth: np.ndarray
+    instances: np.ndarray | None = None
+    actors: tuple[Placed, ...] = ()
 
 
 def look_rotation(direction: np.ndarray) -> np.ndarray:
@@ -308,7 +340,7 @@ class Renderer:
         atlas: Atlas,
         camera: Camera,
         *,
-        antialias: bool = False,
+        antialias: str = "fxaa",
         shadows: bool = True,
         view_distance_m: float = 300.0,
     ) -> None:
@@ -316,7 +348,14 @@ class Renderer:
         self._pr = pr
         self.world, self.atlas, self.camera = world, atlas, camera
         self.view_distance_m = view_distance_m
-        self._samples = 4 if antialias else 0
+        if antialias not in ANTIALIAS_MODES:
+            raise ValueError(f"antialias must be one of {', '.join(ANTIALIAS_MODES)}, got {antialias!r}")
+        self.antialias = antialias
+        self._samples = MSAA_SAMPLES if antialias == "msaa" else 0
+        self._msaa: tuple[int, int, int] | None = None  # the colour pass's framebuffer
+        # instance ids, kept for an actor as long as this Renderer lives
+        self._instance_ids: dict[str, int] = {}
+        self._placed: list[Placed] = []
         self.shadows = shadows
         self.scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 1.0], ambient_light=[0.3, 0.3, 0.3])
         # clamp at the atlas border: wrapping would bleed the top row of cells into the bottom
@@ -327,7 +366,6 @@ class Renderer:
         self._seg: dict = {}
         self._tiles = self._build_tiles(world)
         self._vehicle_groups: dict[tuple, _Instanced] = {}
-        self._lit_groups: dict[tuple, _Instanced] = {}
         self._texture, self._glow = texture, glow
         self._person_groups = [self._person_group(g) for g in range(len(actors.CLOTHES))]
         self._lamp_groups = {c: self._lamp_group(c) for c in ("r", "y", "g")}
@@ -428,7 +466,7 @@ class Renderer:
             mesh.extend(piece)
             n = sum(len(p) for p in piece.positions)
             cells.append(np.full(n, self.atlas.cell("actor", ACTOR_CELLS.index(cell_name))))
-            paint.append(np.full(n, 1.0 if cell_name == "paint" else 0.0))
+            paint.append(np.full(n, PART_CODES.get(cell_name, 0.0)))
         return mesh, np.concatenate(cells), np.concatenate(paint)
 
     def _vehicle_group(self, key: tuple) -> _Instanced:
@@ -452,18 +490,6 @@ class Renderer:
                 self, mesh, cells, "Vehicles", paint, self._material(self._texture, self._glow, rgb)
             )
             self._vehicle_groups[key] = group
-        return group
-
-    def _lit_group(self, shape_key: tuple, part: str) -> _Instanced:
-        key = (shape_key, part)
-        group = self._lit_groups.get(key)
-        if group is None:
-            parts = actors.vehicle_shape(*shape_key)
-            mesh, cells, paint = self._actor_mesh(parts, {part: part})
-            material = self._material(self._texture, self._glow)
-            material.emissiveFactor = np.ones(3)
-            group = _Instanced(self, mesh, cells, "Vehicles", paint, material)
-            self._lit_groups[key] = group
         return group
 
     def _person_group(self, g: int) -> _Instanced:
@@ -557,7 +583,8 @@ class Renderer:
         from OpenGL import GL  # noqa: PLC0415
 
         width, height = inner._main_fb_dims
-        colour_only = self._reuse_depth
+        seg = bool(flags & self._pr.RenderFlags.SEG)
+        colour_only = not seg  # depth comes from the label pass
         GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, inner._main_fb_ms)
         GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, inner._main_fb)
         GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
@@ -576,11 +603,30 @@ class Renderer:
             ndc = 2.0 * window - 1.0
             depth = (2.0 * near * far / (far + near - ndc * (far - near))).astype(np.float32)
             depth[window >= 1.0] = 0.0
-        seg = bool(flags & self._pr.RenderFlags.SEG)
-        fmt, channels = (GL.GL_RED, 1) if seg else (GL.GL_RGB, 3)
-        raw = GL.glReadPixels(0, 0, width, height, fmt, GL.GL_UNSIGNED_BYTE)
-        colour = np.frombuffer(raw, dtype=np.uint8).reshape(height, width, channels)[::-1]
+        raw = GL.glReadPixels(0, 0, width, height, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+        colour = np.frombuffer(raw, dtype=np.uint8).reshape(height, width, 3)[::-1]
         return colour, depth
+
+    def _colour_framebuffer(self, inner) -> int:
+        """The multisampled framebuffer the colour pass draws into (made on first use)."""
+        if self._msaa is None:
+            from OpenGL import GL  # noqa: PLC0415
+
+            width, height = inner._main_fb_dims
+            colour, depth = GL.glGenRenderbuffers(2)
+            for buffer, fmt in ((colour, GL.GL_RGBA8), (depth, GL.GL_DEPTH_COMPONENT24)):
+                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, buffer)
+                GL.glRenderbufferStorageMultisample(GL.GL_RENDERBUFFER, self._samples, fmt, width, height)
+            fb = GL.glGenFramebuffers(1)
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
+            for attachment, buffer in ((GL.GL_COLOR_ATTACHMENT0, colour), (GL.GL_DEPTH_ATTACHMENT, depth)):
+                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, attachment, GL.GL_RENDERBUFFER, buffer)
+            if GL.glCheckFramebufferStatus(GL.GL_DRAW_FRAMEBUFFER) != GL.GL_FRAMEBUFFER_COMPLETE:
+                raise RenderError(
+                    f"cannot make a {self._samples}x multisampled framebuffer; use antialias='fxaa'"
+                )
+            self._msaa = (fb, colour, depth)
+        return self._msaa[0]
 
     # -- per frame -------------------------------------------------------------------------
     @staticmethod
@@ -610,6 +656,16 @@ class Renderer:
         visible.sort(key=lambda item: item[0])
         return [node for _, node in visible], shadow
 
+    def instance_id(self, actor_id: str) -> int:
+        """The instance id of an actor: 1, 2, ... in the order actors are first drawn, kept
+        for as long as this Renderer lives (after 65535 actors the numbering starts again)."""
+        iid = self._instance_ids.get(actor_id)
+        if iid is None:
+            if len(self._instance_ids) >= MAX_INSTANCES:
+                self._instance_ids.clear()
+            iid = self._instance_ids[actor_id] = len(self._instance_ids) + 1
+        return iid
+
     def _place_actors(self, snapshot: Snapshot, eye, fwd, light: Lighting) -> list:
         ego = snapshot.ego.id if snapshot.ego is not None else None
         near = []
@@ -619,22 +675,34 @@ class Renderer:
                 if dist is not None:
                     near.append((dist, v))
         near.sort(key=lambda item: item[0])
+        placed = self._placed = []
         for _, v in near:
             kind = v.type if v.type in ("passenger", "van", "bus", "truck") else "passenger"
             shape = (kind, round(v.length_m, 1), round(v.width_m, 1), round(v.height_m, 1))
+            iid = self.instance_id(v.id)
+            lamps = (actors.HEADLIGHTS_ON | actors.TAILLIGHTS_ON) if light.night > 0.25 else 0
+            if v.braking:
+                lamps |= actors.TAILLIGHTS_ON
             pose = actors.pose_matrix(*v.center, v.yaw_rad)
-            paint = actors.paint_index(v.id)
-            self._vehicle_group((shape, paint)).poses.append(pose)
-            if light.night > 0.25:
-                self._lit_group(shape, "headlight_lit").poses.append(pose)
-            if v.braking or light.night > 0.25:
-                self._lit_group(shape, "taillight_lit").poses.append(pose)
-        for p in snapshot.persons:
-            if self._near(eye, fwd, p.position, PERSON_RANGE_M) is not None:
-                g = actors.clothes_index(p.id)
-                self._person_groups[g].poses.append(
-                    actors.pose_matrix(p.position[0], p.position[1], 0.0, p.yaw_rad)
-                )
+            pose[3, :2] = iid, lamps  # read back by the shaders (they restore [0, 0, 0, 1])
+            self._vehicle_group((shape, actors.paint_index(v.id))).poses.append(pose)
+            placed.append(
+                Placed(iid, v.id, "Vehicles", v.center, (v.length_m, v.width_m, v.height_m), v.yaw_rad)
+            )
+        persons = [
+            p for p in snapshot.persons if self._near(eye, fwd, p.position, PERSON_RANGE_M) is not None
+        ]
+        ground = self.world.ground_z(np.array([p.position for p in persons]).reshape(-1, 2))
+        low, high = actors.bounds(actors.person_shape())
+        for p, z in zip(persons, ground, strict=True):
+            iid = self.instance_id(p.id)
+            pose = actors.pose_matrix(p.position[0], p.position[1], float(z), p.yaw_rad)
+            centre = pose[:3, :3] @ ((low + high) / 2.0) + pose[:3, 3]
+            pose[3, 0] = iid
+            self._person_groups[actors.clothes_index(p.id)].poses.append(pose)
+            placed.append(
+                Placed(iid, p.id, "Pedestrian", tuple(float(c) for c in centre), tuple(high - low), p.yaw_rad)
+            )
         offsets = {"r": 0.3, "y": 0.0, "g": -0.3}
         for head in self.world.signals:
             if self._near(eye, fwd, head.position, HEAD_RANGE_M) is None:
@@ -648,7 +716,6 @@ class Renderer:
                 self._lamp_groups[colour].poses.append(pose)
         groups = [
             *self._vehicle_groups.values(),
-            *self._lit_groups.values(),
             *self._person_groups,
             *self._lamp_groups.values(),
         ]
@@ -722,7 +789,8 @@ class Renderer:
     ) -> Frame:
         """The view from camera `pose` (4x4 world-from-camera, OpenGL axes) of `snapshot` under `light`.
 
-        `timings`, if given, receives seconds spent per stage (scene, rgb+depth, labels, weather).
+        `timings`, if given, receives seconds spent per stage (scene, labels_depth, rgb,
+        antialias, weather).
         """
         _ACTIVE[0] = self
         try:
@@ -759,14 +827,26 @@ class Renderer:
         seg, depth = self._gl.render(self.scene, flags=pr.RenderFlags.SEG, seg_node_map=self._seg)
         labels = seg[:, :, 0].copy()
         labels[depth == 0] = classes.ID["Sky"]
+        instances = (seg[:, :, 1].astype(np.uint16) << 8) | seg[:, :, 2]
         t2 = time.perf_counter()
-        self._labels_drawn = self._samples == 0  # multisampled depth cannot be reused
+        inner = self._gl._renderer
+        if self._samples:
+            # the colour pass draws into its own multisampled framebuffer, with its own depth
+            label_fb = inner._main_fb_ms
+            inner._main_fb_ms = self._colour_framebuffer(inner)
+        else:
+            self._labels_drawn = True  # reuse the label pass's depth (see _install_hooks)
         try:
             color, _ = self._gl.render(self.scene, flags=flags)
             color = np.ascontiguousarray(color)
         finally:
             self._labels_drawn = False
+            if self._samples:
+                inner._main_fb_ms = label_fb
         t3 = time.perf_counter()
+        if self.antialias == "fxaa":
+            color = fxaa(color, geometry_edges(labels, instances, depth))
+        t4 = time.perf_counter()
         rgb = compose(
             color,
             depth,
@@ -777,19 +857,21 @@ class Renderer:
             pitch_rad=math.radians(self.camera.pitch_deg),
         )
         if timings is not None:
-            t4 = time.perf_counter()
+            t5 = time.perf_counter()
             for stage, dt in (
                 ("scene", t1 - t0),
                 ("labels_depth", t2 - t1),
                 ("rgb", t3 - t2),
-                ("weather", t4 - t3),
+                ("antialias", t4 - t3),
+                ("weather", t5 - t4),
             ):
                 timings[stage] = timings.get(stage, 0.0) + dt
-        return Frame(rgb=rgb, labels=labels, depth=depth)
+        return Frame(rgb=rgb, labels=labels, depth=depth, instances=instances, actors=tuple(self._placed))
 
     def close(self) -> None:
         """Release the GL context. Safe to call twice."""
         if getattr(self, "_gl", None) is not None:
+            self._msaa = None  # freed with the context
             self._gl.delete()
             self._gl = None
 

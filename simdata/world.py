@@ -16,7 +16,7 @@ import shapely
 from shapely.geometry import LineString, Polygon, box
 from shapely.ops import unary_union
 
-from simdata.geometry import MeshData, add_flat, add_prism, clean, rect, strip
+from simdata.geometry import MeshData, add_flat, add_prism, add_walls, clean, rect, strip
 from simdata.network import Network
 from simdata.recipe import Recipe
 
@@ -24,6 +24,10 @@ TILE_M = 128.0
 KERB_M = 0.15  # sidewalk height above the road
 MARKING_Z_M = 0.02  # paint sits this far above the road so depth never fights
 MARGIN_M = 40.0  # terrain and buildings reach this far beyond the network
+# every ground piece hangs a skirt this deep along its border: where two pieces meet without
+# sharing vertices (road, kerb, terrain, tile borders), a crack shows the neighbour's skirt,
+# never the sky
+SKIRT_M = 0.3
 
 # material name -> semantic class name
 MATERIAL_CLASS = {
@@ -69,6 +73,16 @@ class World:
     signals: list[SignalHead] = field(default_factory=list)
     buildings: list[Polygon] = field(default_factory=list)
     seed: int = 0
+    # the ground raised on a kerb (sidewalks), where people stand KERB_M above the road
+    raised: shapely.Geometry | None = None
+
+    def ground_z(self, xy: np.ndarray) -> np.ndarray:
+        """Height [m] of the walkable ground at points `xy` (N, 2): KERB_M on a sidewalk, else 0."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self.raised is None or self.raised.is_empty or not len(xy):
+            return np.zeros(len(xy))
+        shapely.prepare(self.raised)
+        return np.where(shapely.contains_xy(self.raised, xy[:, 0], xy[:, 1]), KERB_M, 0.0)
 
     def tiles(self) -> set[tuple[int, int]]:
         return {tile for _, tile in self.parts}
@@ -134,18 +148,25 @@ def plan_ground(network: Network) -> Ground:
     return Ground(road=road, sidewalk=sidewalk, blocks=blocks, area=area)
 
 
+def add_skirt(mesh: MeshData, polygon: Polygon, z: float, *, cell: int = 0) -> None:
+    """Walls facing out of `polygon` from its border at height z down SKIRT_M."""
+    for ring, outward in ((polygon.exterior, True), *((hole, False) for hole in polygon.interiors)):
+        add_walls(mesh, np.asarray(ring.coords), z - SKIRT_M, z, u_m=4.0, v_m=4.0, cell=cell, outward=outward)
+
+
 def build_surfaces(parts: Parts, ground: Ground, seed: int) -> None:
-    """Road (at z=0), sidewalks raised on a kerb, terrain in the blocks."""
+    """Road (at z=0), sidewalks raised on a kerb, terrain in the blocks; every piece skirted."""
     rng = np.random.default_rng(seed)
     for tile, piece in parts.split(ground.road):
         # asphalt variants by tile, so neighbouring streets differ
         cell = int(rng.integers(ROAD_CELLS))
         add_flat(parts.meshes[("road", tile)], piece, 0.0, uv_m=8.0, cell=cell)
+        add_skirt(parts.meshes[("road", tile)], piece, 0.0, cell=cell)
     for tile, piece in parts.split(ground.sidewalk):
         add_prism(
             parts.meshes[("sidewalk", tile)],
             piece,
-            0.0,
+            -SKIRT_M,
             KERB_M,
             side_u_m=1.0,
             side_v_m=1.0,
@@ -153,8 +174,12 @@ def build_surfaces(parts: Parts, ground: Ground, seed: int) -> None:
             side_cell=SIDEWALK_KERB,
             top_cell=SIDEWALK_PAVING,
         )
+        # a floor inside the kerb at road level, facing up: a pinhole where the paving's
+        # triangles meet shows paving, not the sky
+        add_flat(parts.meshes[("sidewalk", tile)], piece, 0.0, uv_m=4.0, cell=SIDEWALK_PAVING)
     for tile, piece in parts.split(unary_union(ground.blocks)):
         add_flat(parts.meshes[("terrain", tile)], piece, 0.0, uv_m=6.0, cell=TERRAIN_GRASS)
+        add_skirt(parts.meshes[("terrain", tile)], piece, 0.0, cell=TERRAIN_GRASS)
 
 
 def _offset(shape: np.ndarray, distance_m: float) -> LineString | None:
@@ -239,4 +264,5 @@ def build_world(network: Network, recipe: Recipe, seed: int = 0) -> World:
         signals=furniture.signals,
         buildings=furniture.buildings,
         seed=seed,
+        raised=ground.sidewalk,
     )

@@ -50,39 +50,58 @@ def test_an_episode_has_the_format_and_same_seed_same_bytes(towns_dir, world05, 
     assert _files(other) != _files(a)
 
 
-def test_visible_actors_get_boxes_and_hidden_ones_do_not(towns_dir, world05):
+def test_actors_are_listed_exactly_when_drawn_even_beside_the_camera(towns_dir, world05):
     import math
 
     from test_render import _car, _lane_view, _snap
 
     from simdata.camera import Camera
-    from simdata.episode import visible_actors
+    from simdata.episode import annotate
     from simdata.render import Renderer
     from simdata.weather import lighting, preset
 
     world, atlas, _ = world05
     camera = Camera(128, 64)
     x, y, yaw = _lane_view(towns_dir)
-    f = (math.cos(yaw), math.sin(yaw))
+    f, left = (math.cos(yaw), math.sin(yaw)), (-math.sin(yaw), math.cos(yaw))
     seen = _car(x + 15 * f[0], y + 15 * f[1], yaw, vid="seen")
     hidden = _car(x + 30 * f[0], y + 30 * f[1], yaw, vid="hidden")  # right behind `seen`
     behind = _car(x - 15 * f[0], y - 15 * f[1], yaw, vid="behind")
+    # level with the camera, one lane to the left: half of it is behind the near plane
+    beside = _car(x + 0.5 * f[0] + 2.6 * left[0], y + 0.5 * f[1] + 2.6 * left[1], yaw, vid="beside")
     pose = camera.pose(x, y, yaw)
-    snap = _snap([seen, hidden, behind])
+    snap = _snap([seen, hidden, behind, beside])
     with Renderer(world, atlas, camera) as renderer:
         frame = renderer.render(snap, pose, lighting(preset("ClearNoon")))
-    actors = {a["id"]: a for a in visible_actors(snap, camera, pose, frame.labels, frame.depth)}
-    assert "seen" in actors and "behind" not in actors
+    actors = {a["id"]: a for a in annotate(frame, camera, pose)}
+    assert "seen" in actors and "beside" in actors and "behind" not in actors
+    for a in actors.values():
+        assert a["pixels"] == int((frame.instances == a["instance"]).sum()) > 0
+        assert (frame.labels[frame.instances == a["instance"]] == classes.ID["Vehicles"]).all()
+    # every Vehicles pixel belongs to a listed actor
+    listed = np.isin(frame.instances, [a["instance"] for a in actors.values()])
+    assert np.array_equal(listed, frame.labels == classes.ID["Vehicles"])
     x0, y0, x1, y1 = actors["seen"]["box2d"]
-    (u, v), _ = camera.project(pose, [seen.center])[0][0], None
+    u, v = camera.project(pose, [seen.center])[0][0]
     assert x0 <= u <= x1 and y0 <= v <= y1 and 0 <= x0 < x1 <= 128 and 0 <= y0 < y1 <= 64
     assert actors["seen"]["box3d"]["size"] == [4.6, 1.8, 1.5]
+    # the car beside the camera fills the left edge: its box reaches it, clipped to the image
+    x0, y0, x1, y1 = actors["beside"]["box2d"]
+    assert x0 == 0 and 0 <= y0 < y1 <= 64 and x1 > 10
+    ys, xs = np.nonzero(frame.instances == actors["beside"]["instance"])
+    assert x0 <= xs.min() and xs.max() < x1 and y0 <= ys.min() and ys.max() < y1
     assert "hidden" not in actors or actors["hidden"]["pixels"] < actors["seen"]["pixels"]
 
 
 def test_an_interrupted_episode_leaves_nothing(tmp_path):
     with pytest.raises(RuntimeError, match="boom"), EpisodeWriter(tmp_path / "ep") as writer:
-        writer.add_frame(np.zeros((4, 8, 3), np.uint8), np.zeros((4, 8), np.uint8), np.zeros((4, 8)), {})
+        writer.add_frame(
+            np.zeros((4, 8, 3), np.uint8),
+            np.zeros((4, 8), np.uint8),
+            np.zeros((4, 8)),
+            {},
+            instances=np.zeros((4, 8), np.uint16),
+        )
         raise RuntimeError("boom")
     assert list(tmp_path.iterdir()) == []
 
@@ -90,11 +109,11 @@ def test_an_interrupted_episode_leaves_nothing(tmp_path):
 def test_a_failed_rerun_keeps_the_complete_episode(tmp_path):
     frame = (np.zeros((4, 8, 3), np.uint8), np.zeros((4, 8), np.uint8), np.ones((4, 8)))
     with EpisodeWriter(tmp_path / "ep") as writer:
-        writer.add_frame(*frame, {})
+        writer.add_frame(*frame, {}, instances=np.zeros((4, 8), np.uint16))
         writer.finish({"town": "town01"})
     before = _files(tmp_path / "ep")
     with pytest.raises(ValueError, match="rgb must be"), EpisodeWriter(tmp_path / "ep") as writer:
-        writer.add_frame(np.zeros((4, 8), np.uint8), *frame[1:], {})
+        writer.add_frame(np.zeros((4, 8), np.uint8), *frame[1:], {}, instances=np.zeros((4, 8), np.uint16))
     assert _files(tmp_path / "ep") == before
     assert [p.name for p in tmp_path.iterdir()] == ["ep"]
 

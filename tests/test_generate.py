@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -130,17 +131,18 @@ def test_the_reader_round_trips_what_the_writer_wrote(tmp_path):
     labels = rng.integers(0, 23, (8, 16), dtype=np.uint8)
     depth = rng.uniform(0.5, 300.0, (8, 16)).astype(np.float32)
     depth[0, :3] = 0.0
+    instances = rng.integers(0, 65536, (8, 16)).astype(np.uint16)
     ep = tmp_path / "ds" / "episodes" / "town01" / "ep000"
     with EpisodeWriter(ep) as writer:
         for i in range(2):
-            writer.add_frame(rgb, labels, depth, {"sim_time_s": i * 0.1, "note": "x"})
+            writer.add_frame(rgb, labels, depth, {"sim_time_s": i * 0.1, "note": "x"}, instances=instances)
         writer.finish({"town": "town01", "split": "train"})
-    from simdata.dataset import DatasetInfo, write_info
+    from simdata.dataset import FORMAT_VERSION, DatasetInfo, write_info
 
     write_info(
         tmp_path / "ds",
         DatasetInfo(
-            format_version=1,
+            format_version=FORMAT_VERSION,
             generator_version="t",
             config={},
             classes=[],
@@ -151,14 +153,42 @@ def test_the_reader_round_trips_what_the_writer_wrote(tmp_path):
     )
     dataset = Dataset(tmp_path / "ds")
     [episode] = dataset.episodes("train")
-    frame = dataset.load_frame(episode, 1)
+    frame = dataset.load_frame(episode, 1, layers=("rgb", "labels", "depth", "instances"))
     assert np.array_equal(frame["rgb"], rgb) and np.array_equal(frame["labels"], labels)
+    assert frame["instances"].dtype == np.uint16 and np.array_equal(frame["instances"], instances)
     np.testing.assert_allclose(frame["depth"], depth, atol=0.005 + 1e-6)
     assert (frame["depth"][0, :3] == 0).all()
     assert [m["note"] for m in dataset.frames_meta(episode)] == ["x", "x"]
     assert list(dataset.pairs("train")) == [(episode, 0, 1)]
     with pytest.raises(IndexError, match="frame 2 is outside town01/ep000"):
         dataset.load_frame(episode, 2)
+
+
+def test_a_format_v1_dataset_is_still_read_but_has_no_instances(tmp_path):
+    from simdata.dataset import DatasetInfo, write_info
+
+    ep = tmp_path / "ds" / "episodes" / "town01" / "ep000"
+    with EpisodeWriter(ep) as writer:
+        writer.add_frame(
+            np.zeros((8, 16, 3), np.uint8),
+            np.full((8, 16), 3, np.uint8),
+            np.ones((8, 16)),
+            {},
+            instances=np.zeros((8, 16), np.uint16),
+        )
+        writer.finish({"town": "town01", "split": "train"})
+    # what format v1 wrote: no instances/, version 1 in episode.json and info.json
+    shutil.rmtree(ep / "instances")
+    meta = json.loads((ep / "episode.json").read_text())
+    (ep / "episode.json").write_text(json.dumps({**meta, "format_version": 1}))
+    info = DatasetInfo(1, "t", {}, [], {"width": 16, "height": 8}, 10.0, default_splits(["town01"]))
+    write_info(tmp_path / "ds", info)
+    dataset = Dataset(tmp_path / "ds")
+    [episode] = dataset.episodes()
+    assert episode.format_version == 1
+    assert (dataset.load_frame(episode, 0)["labels"] == 3).all()
+    with pytest.raises(ValueError, match="format v1, which has no instance ids; regenerate"):
+        dataset.load_frame(episode, 0, layers=("instances",))
 
 
 def _copy(reference: Path, tmp_path: Path) -> Path:
@@ -172,6 +202,39 @@ def test_check_finds_a_deleted_frame(reference, tmp_path):
     (out / "episodes" / "town01" / "ep001" / "labels" / "000001.png").unlink()
     report = check_dataset(out)
     assert not report.ok and any("ep001/labels/000001.png: missing" in p for p in report.problems)
+    assert main(["check", str(out), "-q"]) == 1
+
+
+@pytest.mark.parametrize("plant", ["unannotated", "miscounted", "unlisted"])
+def test_check_verifies_instances_against_frames_jsonl(reference, tmp_path, plant):
+    from simdata import classes
+    from simdata.dataset import read_png
+
+    out = _copy(reference, tmp_path)
+    ep = out / "episodes" / "town02" / "ep000"
+    name = "000001.png"
+    labels, instances = read_png(ep / "labels" / name), read_png(ep / "instances" / name)
+    assert check_dataset(out).ok
+    if plant == "unannotated":  # a vehicle pixel that belongs to no actor
+        labels[0, 0], instances[0, 0] = classes.ID["Vehicles"], 0
+    elif plant == "unlisted":  # an actor pixel whose id frames.jsonl does not list
+        labels[0, 0], instances[0, 0] = classes.ID["Vehicles"], 999
+    else:  # frames.jsonl's pixel count is off by one
+        lines = (ep / "frames.jsonl").read_text().splitlines()
+        meta = json.loads(lines[1])
+        meta["actors"] = [{"instance": 7, "id": "x", "class": "Vehicles", "pixels": 1}]
+        lines[1] = json.dumps(meta)
+        (ep / "frames.jsonl").write_text("\n".join(lines) + "\n")
+    cv2.imwrite(str(ep / "labels" / name), labels)
+    cv2.imwrite(str(ep / "instances" / name), instances)
+    report = check_dataset(out)
+    expected = {
+        "unannotated": "1 Vehicles/Pedestrian pixel(s) with no instance id",
+        "unlisted": "instance 999 (1 px) is not listed in frames.jsonl",
+        "miscounted": "actor x (instance 7) lists 1 pixels, its instance has 0",
+    }[plant]
+    prefix = f"{ep / 'instances' / name}: {expected}"
+    assert any(p.startswith(prefix) for p in report.problems), report.problems
     assert main(["check", str(out), "-q"]) == 1
 
 

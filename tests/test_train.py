@@ -35,13 +35,14 @@ def _synthetic(root: Path, splits: dict[str, list[str]], frames: int = 6) -> Pat
                     np.full((32, 64), 7, np.uint8),
                     np.full((32, 64), 10.0),
                     {"sim_time_s": 0.1 * i},
+                    instances=np.zeros((32, 64), np.uint16),
                 )
             split = next(s for s, towns in splits.items() if town in towns)
             writer.finish({"town": town, "split": split})
     write_info(
         root,
         DatasetInfo(
-            format_version=1,
+            format_version=2,
             generator_version="test",
             config={},
             classes=[],

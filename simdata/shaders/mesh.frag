@@ -57,6 +57,7 @@ in vec3 frag_normal;
 in vec2 uv_0;
 in vec2 uv_1;
 flat in vec4 surface;
+flat in float lamp_on;
 out vec4 frag_color;
 
 const float ATLAS_CELL = 0.125;
@@ -100,7 +101,7 @@ void main()
 #ifdef HAS_BASE_COLOR_TEX
     base.rgb = to_linear(textureLod(material.base_color_texture, uv, lod).rgb);
 #endif
-    if (surface.a > 0.5) base.rgb *= material.base_color_factor.rgb;
+    if (surface.a > 0.5 && surface.a < 1.5) base.rgb *= material.base_color_factor.rgb;
     float wet = clamp(material.metallic_factor, 0.0, 1.0) * step(0.001, surface.b);
     base.rgb *= 1.0 - surface.b * wet;
     vec3 n = normalize(frag_normal);
@@ -153,7 +154,8 @@ void main()
                  * spot_lights[i].color * att;
     }
 
-    vec3 emissive = material.emissive_factor;
+    // a lit lamp glows with its cell's glow colour
+    vec3 emissive = material.emissive_factor + vec3(lamp_on);
 #ifdef HAS_EMISSIVE_TEX
     // by day nothing glows: skip the texture fetch (a uniform branch, so it is free)
     if (dot(emissive, emissive) > 0.0) {

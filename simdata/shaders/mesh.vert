@@ -26,13 +26,22 @@ out vec3 frag_normal;
 out vec2 uv_0;
 out vec2 uv_1;
 flat out vec4 surface;
+// 1.0 where this vertex is a lamp its vehicle has switched on
+flat out float lamp_on;
 // the label pass runs first and leaves its depth for this pass (tested with <=), so both
 // must compute positions bit for bit alike
 invariant gl_Position;
 
 void main()
 {
-    mat4 model = M * inst_m;
+    // An actor's pose carries its instance id and lamp bits in its bottom row (see
+    // simdata.render): read them, then restore the rigid transform.
+    mat4 pose = inst_m;
+    int lamps = int(pose[1][3] + 0.5);
+    pose[0][3] = 0.0;
+    pose[1][3] = 0.0;
+    pose[2][3] = 0.0;
+    mat4 model = M * pose;
     vec4 world = model * vec4(position, 1.0);
     gl_Position = P * (V * world);
     frag_position = world.xyz;
@@ -57,4 +66,7 @@ void main()
 #else
     surface = vec4(0.0, 0.8, 0.0, 1.0);
 #endif
+    // surface.a: 1 paint, 2 head lamp (lamp bit 1), 3 tail lamp (lamp bit 2)
+    int part = int(surface.a + 0.5);
+    lamp_on = (part == 2 && (lamps & 1) != 0) || (part == 3 && (lamps & 2) != 0) ? 1.0 : 0.0;
 }

@@ -1,6 +1,8 @@
 #version 330 core
 // Label pass, vertex stage: the class id comes from the first vertex colour channel when
-// the mesh has one (merged static world), else from the node's uniform colour.
+// the mesh has one (merged static world), else from the node's uniform colour. The
+// instance id (0 for the static world) is an actor pose's bottom-left element and goes to
+// the green (high byte) and blue (low byte) channels.
 layout(location = 0) in vec3 position;
 #ifdef COLOR_0_LOC
 layout(location = COLOR_0_LOC) in vec4 color_0;
@@ -16,12 +18,18 @@ invariant gl_Position;  // the colour pass reuses this pass's depth (see mesh.ve
 
 void main()
 {
-    mat4 model = M * inst_m;
+    mat4 pose = inst_m;
+    int instance = int(pose[0][3] + 0.5);
+    pose[0][3] = 0.0;
+    pose[1][3] = 0.0;
+    pose[2][3] = 0.0;
+    mat4 model = M * pose;
     vec4 world = model * vec4(position, 1.0);
     gl_Position = P * (V * world);
 #ifdef COLOR_0_LOC
-    label = vec3(color_0.r);
+    float cls = color_0.r;
 #else
-    label = color;
+    float cls = color.r;
 #endif
+    label = vec3(cls, float(instance / 256) / 255.0, float(instance % 256) / 255.0);
 }
