@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +35,14 @@ class Report:
     weather: dict[str, int] = field(default_factory=dict)
     # split -> class name -> share of pixels
     class_share: dict[str, dict[str, float]] = field(default_factory=dict)
+    # split -> frames holding an annotated vehicle within NEAR_VEHICLE_M of the ego
+    near_vehicle_frames: dict[str, int] = field(default_factory=dict)
+    # vehicle type -> frames it is annotated in (one count per actor and frame)
+    vehicle_types: dict[str, int] = field(default_factory=dict)
+    # episodes: in all, with a turn or a stop at a red light, moving at frame 0
+    episodes: int = 0
+    episodes_turn_or_red_stop: int = 0
+    episodes_moving_at_start: int = 0
 
     @property
     def ok(self) -> bool:
@@ -41,6 +50,46 @@ class Report:
 
 
 ACTOR_CLASSES = ("Vehicles", "Pedestrian")
+NEAR_VEHICLE_M = 50.0
+TURN_DEG = 60.0  # an episode turns when the ego's heading spans more than this
+MOVING_MPS = 3.0  # ... and is moving at frame 0 above this speed
+RED_STOP_M = 20.0  # a stop (< 0.5 m/s) this close to a red light is a stop at a red light
+
+
+def drive_summary(frames_meta: list[dict[str, Any]]) -> dict[str, bool]:
+    """What the ego did in an episode: turned, stopped at a red light, moved at frame 0."""
+    egos = [m.get("ego", {}) for m in frames_meta]
+    yaw = np.unwrap([float(e.get("yaw", 0.0)) for e in egos]) if egos else np.zeros(0)
+    turned = bool(len(yaw)) and math.degrees(float(yaw.max() - yaw.min())) > TURN_DEG
+    red_stop = any(
+        float(e.get("speed_mps", 1.0)) < 0.5
+        and (e.get("next_light") or {}).get("state", "") in ("r", "R")
+        and float((e.get("next_light") or {}).get("distance_m", 1e9)) < RED_STOP_M
+        for e in egos
+    )
+    moving = bool(egos) and float(egos[0].get("speed_mps", 0.0)) > MOVING_MPS
+    return {"turned": turned, "red_stop": red_stop, "moving_at_start": moving}
+
+
+def near_vehicle(meta: dict[str, Any]) -> bool:
+    """Whether a frame holds an annotated vehicle within NEAR_VEHICLE_M of the ego."""
+    ego = meta.get("ego", {}).get("center", [0.0, 0.0])
+    return any(
+        a.get("class") == "Vehicles"
+        and math.dist(a.get("box3d", {}).get("center", [1e9, 1e9])[:2], ego[:2]) <= NEAR_VEHICLE_M
+        for a in meta.get("actors", [])
+    )
+
+
+GROUND_CLASSES = ("Road", "RoadLine", "Sidewalk", "Terrain")
+
+
+def sky_under_ground(labels: np.ndarray) -> int:
+    """Sky pixels with a ground pixel (road, paint, sidewalk, terrain) above them in their
+    column: cracks in the world. All ground lies below the horizon, and below a ground pixel
+    in the image is nearer ground, so a watertight world has none."""
+    ground_above = np.maximum.accumulate(np.isin(labels, [classes.ID[c] for c in GROUND_CLASSES]), axis=0)
+    return int((ground_above & (labels == classes.ID["Sky"])).sum())
 
 
 def verify_instances(labels: np.ndarray, instances: np.ndarray, actors: list[dict[str, Any]]) -> list[str]:
@@ -147,6 +196,16 @@ def _check_episode(
             report.problems.append(f"{ep / FRAMES_JSONL}: line {number + 1} is not JSON: {err}")
             frames_meta.append({})
     has_instances = int(meta.get("format_version", 1)) >= 2
+    drive = drive_summary(frames_meta)
+    report.episodes += 1
+    report.episodes_turn_or_red_stop += drive["turned"] or drive["red_stop"]
+    report.episodes_moving_at_start += drive["moving_at_start"]
+    for m in frames_meta:
+        report.near_vehicle_frames[split] = report.near_vehicle_frames.get(split, 0) + near_vehicle(m)
+        for a in m.get("actors", []):
+            if a.get("class") == "Vehicles":
+                kind = a.get("type", "?")
+                report.vehicle_types[kind] = report.vehicle_types.get(kind, 0) + 1
     kind = meta.get("weather", {}).get("kind", "?")
     kind = kind if kind == "dynamic" else meta.get("weather", {}).get("preset", kind)
     report.weather[kind] = report.weather.get(kind, 0) + 1
@@ -174,6 +233,13 @@ def _check_episode(
             )
         if depth.shape != (height, width) or depth.dtype != np.uint16:
             report.problems.append(f"{ep / DEPTH_DIR / name}: {depth.dtype} {depth.shape}, expected uint16")
+        elif not np.array_equal(labels == classes.ID["Sky"], depth == 0):
+            report.problems.append(f"{ep / LABELS_DIR / name}: Sky and depth 0 disagree")
+        cracks = sky_under_ground(labels)
+        if cracks:
+            report.problems.append(
+                f"{ep / LABELS_DIR / name}: {cracks} Sky pixel(s) below the ground (a crack in the world)"
+            )
         if has_instances:
             instances = _read(ep / INSTANCES_DIR / name)
             if instances is None:
@@ -206,6 +272,26 @@ def format_report(report: Report) -> str:
     for split, share in report.class_share.items():
         top = sorted(share.items(), key=lambda kv: -kv[1])
         lines.append(f"class pixels ({split}): " + ", ".join(f"{k} {100 * v:.2f}%" for k, v in top))
+    if report.frames:
+        lines.append(
+            f"frames with a vehicle within {NEAR_VEHICLE_M:.0f} m: "
+            + ", ".join(
+                f"{s} {100 * report.near_vehicle_frames.get(s, 0) / max(report.frames.get(s, 0), 1):.0f}%"
+                for s in SPLITS
+                if report.frames.get(s)
+            )
+        )
+    if report.episodes:
+        lines.append(
+            f"episodes: {report.episodes}; with a turn (> {TURN_DEG:.0f} deg) or a stop at a red light "
+            f"{100 * report.episodes_turn_or_red_stop / report.episodes:.0f}%; ego faster than "
+            f"{MOVING_MPS:.0f} m/s at frame 0 {100 * report.episodes_moving_at_start / report.episodes:.0f}%"
+        )
+    if report.vehicle_types:
+        lines.append(
+            "vehicle types (actor-frames): "
+            + ", ".join(f"{k} {v}" for k, v in sorted(report.vehicle_types.items(), key=lambda kv: -kv[1]))
+        )
     if report.problems:
         lines.append(f"{len(report.problems)} problem(s):")
         lines.extend(f"  {p}" for p in report.problems[:50])
@@ -222,5 +308,10 @@ def summary(report: Report) -> dict[str, Any]:
         "frames": report.frames,
         "frames_per_town": report.frames_per_town,
         "weather": report.weather,
+        "near_vehicle_frames": report.near_vehicle_frames,
+        "vehicle_types": report.vehicle_types,
+        "episodes": report.episodes,
+        "episodes_turn_or_red_stop": report.episodes_turn_or_red_stop,
+        "episodes_moving_at_start": report.episodes_moving_at_start,
         "problems": len(report.problems),
     }

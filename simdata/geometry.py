@@ -117,9 +117,20 @@ def clean(geom: shapely.Geometry, min_area_m2: float = 0.05) -> list[Polygon]:
     return [p for p in polygons(geom) if p.area >= min_area_m2]
 
 
-def triangulate(polygon: Polygon) -> tuple[np.ndarray, np.ndarray]:
-    """Triangles covering `polygon` (holes respected): vertices (N, 2) and faces (M, 3)."""
-    polygon = polygon.simplify(0.01, preserve_topology=True)
+SIMPLIFY_M = 0.01  # outlines lose the points closer than this to the line through their neighbours
+
+
+def simplified(polygon: Polygon) -> Polygon:
+    """`polygon` with nearly collinear points dropped, as every flat surface is triangulated."""
+    return polygon.simplify(SIMPLIFY_M, preserve_topology=True)
+
+
+def triangulate(polygon: Polygon, *, simplify: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles covering `polygon` (holes respected): vertices (N, 2) and faces (M, 3). Its
+    vertices are the outline's own (simplified first unless `simplify` is False), so walls
+    built on the same outline share the surface's edges."""
+    if simplify:
+        polygon = simplified(polygon)
     if polygon.is_empty or polygon.area <= 0:
         return np.zeros((0, 2)), np.zeros((0, 3), np.int64)
     vertices, faces = trimesh.creation.triangulate_polygon(polygon, engine="earcut")
@@ -128,10 +139,18 @@ def triangulate(polygon: Polygon) -> tuple[np.ndarray, np.ndarray]:
 
 # -- 3D ------------------------------------------------------------------------------------
 def add_flat(
-    mesh: MeshData, polygon: Polygon, z: float, *, uv_m: float, cell: int = 0, up: bool = True
+    mesh: MeshData,
+    polygon: Polygon,
+    z: float,
+    *,
+    uv_m: float,
+    cell: int = 0,
+    up: bool = True,
+    simplify: bool = True,
 ) -> None:
-    """A horizontal polygon at height z, facing up (or down), UVs repeating every uv_m metres."""
-    v2, f = triangulate(polygon)
+    """A horizontal polygon at height z, facing up (or down), UVs repeating every uv_m metres
+    (its outline simplified first unless `simplify` is False: see triangulate)."""
+    v2, f = triangulate(polygon, simplify=simplify)
     if len(f) == 0:
         return
     pos = np.column_stack([v2, np.full(len(v2), z)])
@@ -213,15 +232,16 @@ def add_prism(
     top_cell: int = 0,
     bottom: bool = False,
 ) -> None:
-    """An extruded polygon: walls (with holes' walls facing inward) and a top."""
+    """An extruded polygon: walls (with holes' walls facing inward) and a top, sharing edges."""
+    polygon = simplified(polygon)
     add_walls(mesh, np.asarray(polygon.exterior.coords), z0, z1, u_m=side_u_m, v_m=side_v_m, cell=side_cell)
     for hole in polygon.interiors:
         add_walls(
             mesh, np.asarray(hole.coords), z0, z1, u_m=side_u_m, v_m=side_v_m, cell=side_cell, outward=False
         )
-    add_flat(mesh, polygon, z1, uv_m=top_uv_m, cell=top_cell)
+    add_flat(mesh, polygon, z1, uv_m=top_uv_m, cell=top_cell, simplify=False)
     if bottom:
-        add_flat(mesh, polygon, z0, uv_m=top_uv_m, cell=top_cell, up=False)
+        add_flat(mesh, polygon, z0, uv_m=top_uv_m, cell=top_cell, up=False, simplify=False)
 
 
 def rect(center: tuple[float, float], length_m: float, width_m: float, yaw_rad: float) -> Polygon:

@@ -15,11 +15,11 @@ from shapely.geometry.polygon import orient
 from shapely.ops import substring, unary_union
 from shapely.prepared import prep
 
-from simdata.geometry import add_box, add_flat, polygons
+from simdata.geometry import add_box, polygons
 from simdata.highway import RoadLane
 from simdata.recipe import Recipe
 from simdata.roadside import SIGN_SPEEDS_KMH, _sign, _street_lamp, _tree
-from simdata.world import ROAD_CELLS, TERRAIN_GRASS, Parts, World, _dashes, _paint, add_skirt
+from simdata.world import ROAD_CELLS, TERRAIN_GRASS, Parts, World, _dashes, _paint, add_flat_skirted
 
 SHOULDER_M = 1.5  # paved beyond the outermost lane line
 RAIL_OFFSET_M = 0.7  # guard rail this far outside the paved edge
@@ -106,12 +106,10 @@ def build_highway_world(lanes: list[RoadLane], recipe: Recipe, seed: int = 0) ->
     area = box(xmin - MARGIN_M, ymin - MARGIN_M, xmax + MARGIN_M, ymax + MARGIN_M)
     road_cell = int(rng.integers(ROAD_CELLS))  # one asphalt for the whole road: no patches at tile borders
     for tile, piece in parts.split(paved):
-        add_flat(parts.meshes[("road", tile)], piece, 0.0, uv_m=8.0, cell=road_cell)
-        add_skirt(parts.meshes[("road", tile)], piece, 0.0, cell=road_cell)
+        add_flat_skirted(parts.meshes[("road", tile)], piece, 0.0, uv_m=8.0, cell=road_cell)
     terrain = area.difference(paved)
     for tile, piece in parts.split(terrain):
-        add_flat(parts.meshes[("terrain", tile)], piece, 0.0, uv_m=6.0, cell=TERRAIN_GRASS)
-        add_skirt(parts.meshes[("terrain", tile)], piece, 0.0, cell=TERRAIN_GRASS)
+        add_flat_skirted(parts.meshes[("terrain", tile)], piece, 0.0, uv_m=6.0, cell=TERRAIN_GRASS)
     build_markings(parts, lanes)
     build_guard_rails(parts, paved)
     # lamps and speed signs stand beyond the rail on the right of the outermost lanes

@@ -16,7 +16,7 @@ import shapely
 from shapely.geometry import LineString, Polygon, box
 from shapely.ops import unary_union
 
-from simdata.geometry import MeshData, add_flat, add_prism, add_walls, clean, rect, strip
+from simdata.geometry import MeshData, add_flat, add_prism, add_walls, clean, rect, simplified, strip
 from simdata.network import Network
 from simdata.recipe import Recipe
 
@@ -148,6 +148,13 @@ def plan_ground(network: Network) -> Ground:
     return Ground(road=road, sidewalk=sidewalk, blocks=blocks, area=area)
 
 
+def add_flat_skirted(mesh: MeshData, polygon: Polygon, z: float, *, uv_m: float, cell: int = 0) -> None:
+    """A flat ground piece at height z and its skirt, on one outline (so they share edges)."""
+    polygon = simplified(polygon)
+    add_flat(mesh, polygon, z, uv_m=uv_m, cell=cell, simplify=False)
+    add_skirt(mesh, polygon, z, cell=cell)
+
+
 def add_skirt(mesh: MeshData, polygon: Polygon, z: float, *, cell: int = 0) -> None:
     """Walls facing out of `polygon` from its border at height z down SKIRT_M."""
     for ring, outward in ((polygon.exterior, True), *((hole, False) for hole in polygon.interiors)):
@@ -160,8 +167,7 @@ def build_surfaces(parts: Parts, ground: Ground, seed: int) -> None:
     for tile, piece in parts.split(ground.road):
         # asphalt variants by tile, so neighbouring streets differ
         cell = int(rng.integers(ROAD_CELLS))
-        add_flat(parts.meshes[("road", tile)], piece, 0.0, uv_m=8.0, cell=cell)
-        add_skirt(parts.meshes[("road", tile)], piece, 0.0, cell=cell)
+        add_flat_skirted(parts.meshes[("road", tile)], piece, 0.0, uv_m=8.0, cell=cell)
     for tile, piece in parts.split(ground.sidewalk):
         add_prism(
             parts.meshes[("sidewalk", tile)],
@@ -178,8 +184,7 @@ def build_surfaces(parts: Parts, ground: Ground, seed: int) -> None:
         # triangles meet shows paving, not the sky
         add_flat(parts.meshes[("sidewalk", tile)], piece, 0.0, uv_m=4.0, cell=SIDEWALK_PAVING)
     for tile, piece in parts.split(unary_union(ground.blocks)):
-        add_flat(parts.meshes[("terrain", tile)], piece, 0.0, uv_m=6.0, cell=TERRAIN_GRASS)
-        add_skirt(parts.meshes[("terrain", tile)], piece, 0.0, cell=TERRAIN_GRASS)
+        add_flat_skirted(parts.meshes[("terrain", tile)], piece, 0.0, uv_m=6.0, cell=TERRAIN_GRASS)
 
 
 def _offset(shape: np.ndarray, distance_m: float) -> LineString | None:

@@ -11,13 +11,12 @@ import numpy as np
 import pytest
 
 from simdata import classes
-from simdata.check import verify_instances
+from simdata.check import sky_under_ground, verify_instances
 from simdata.dataset import FRAMES_JSONL, depth_from_png, read_png
 from simdata.episode import RecordConfig, annotate, load_world, record_episode
 from simdata.generate import GenerateConfig, plan_episodes
 from simdata.traffic import SIGNAL_BRAKELIGHT
 
-GROUND = [classes.ID[c] for c in ("Road", "RoadLine", "Sidewalk", "Terrain")]
 SKY = classes.ID["Sky"]
 
 
@@ -28,14 +27,6 @@ def _layers(episode, index):
         depth_from_png(read_png(episode / "depth" / name)),
         read_png(episode / "instances" / name),
     )
-
-
-def _sky_under_ground(labels: np.ndarray) -> int:
-    """Sky pixels with a ground pixel (road, paint, sidewalk, terrain) above them in their
-    column: where the ground is watertight there are none (all ground lies below the horizon,
-    and below a ground pixel in the image is nearer ground)."""
-    ground_above = np.maximum.accumulate(np.isin(labels, GROUND), axis=0)
-    return int((ground_above & (labels == SKY)).sum())
 
 
 def test_the_dynamic_share_holds_over_the_dataset_not_per_town():
@@ -61,7 +52,7 @@ def test_every_actor_pixel_is_an_annotated_actor_in_all_five_styles(towns_dir, t
             labels, depth, instances = _layers(episode, index)
             assert verify_instances(labels, instances, meta["actors"]) == [], f"{town} frame {index}"
             assert np.array_equal(labels == SKY, depth == 0), f"{town} frame {index}: sky with depth"
-            assert _sky_under_ground(labels) == 0, f"{town} frame {index}: a crack shows the sky"
+            assert sky_under_ground(labels) == 0, f"{town} frame {index}: a crack shows the sky"
             for actor in meta["actors"]:
                 x0, y0, x1, y1 = actor["box2d"]
                 assert 0 <= x0 < x1 <= 512 and 0 <= y0 < y1 <= 256
@@ -77,9 +68,9 @@ def test_the_sky_check_finds_a_crack():
     labels = np.full((6, 4), classes.ID["Building"], np.uint8)
     labels[:2] = SKY
     labels[3:] = classes.ID["Road"]
-    assert _sky_under_ground(labels) == 0
+    assert sky_under_ground(labels) == 0
     labels[4, 1] = SKY  # a one-pixel hole in the road
-    assert _sky_under_ground(labels) == 1
+    assert sky_under_ground(labels) == 1
 
 
 def test_people_stand_on_the_sidewalk_and_their_box_fits_the_body(towns_dir):
@@ -169,3 +160,47 @@ def test_recorded_weather_presets_differ_in_rgb_and_weather_only(towns_dir, tmp_
         assert files == noon_files, name
     night = read_png(episodes["ClearNight"] / "rgb" / "000005.png")
     assert not np.array_equal(night, read_png(episodes["ClearNoon"] / "rgb" / "000005.png"))
+
+
+def _staircase(slope: float, n: int = 48, ss: int = 8):
+    """A hard-edged slanted edge as an aliased renderer draws it, and its true coverage."""
+    centre = np.arange(n) + 0.5
+    hard = (centre[:, None] > slope * centre[None, :] + 9.3).astype(float)
+    fine = (np.arange(n * ss) + 0.5) / ss
+    exact = (fine[:, None] > slope * fine[None, :] + 9.3).reshape(n, ss, n, ss).mean(axis=(1, 3))
+    to_rgb = lambda a: np.repeat(a[..., None] * 200 + 30, 3, axis=2)  # noqa: E731
+    return to_rgb(hard).astype(np.uint8), to_rgb(exact)
+
+
+@pytest.mark.parametrize("slope", [0.15, 0.5, 1.0, 3.0])
+def test_fxaa_brings_a_jagged_edge_closer_to_its_coverage(slope):
+    from simdata.antialias import fxaa
+
+    hard, exact = _staircase(slope)
+    smoothed = fxaa(hard)
+    assert np.abs(smoothed - exact).mean() < 0.8 * np.abs(hard - exact).mean()
+    flat = np.full((16, 16, 3), 90, np.uint8)
+    assert np.array_equal(fxaa(flat), flat)  # nothing to do without an edge
+    # limited to where the geometry has edges, it leaves everything else alone
+    assert np.array_equal(fxaa(hard, np.zeros(hard.shape[:2], bool)), hard)
+
+
+def test_antialiasing_changes_rgb_only(towns_dir):
+    from simdata.camera import Camera
+    from simdata.render import Renderer
+    from simdata.weather import lighting, preset
+
+    world, atlas, _ = load_world(towns_dir / "town05")
+    camera = Camera(256, 128)
+    snap, x, y, yaw = _braking_scene(towns_dir)
+    pose = camera.pose(x, y, yaw)
+    frames = {}
+    for mode in ("none", "fxaa", "msaa"):
+        with Renderer(world, atlas, camera, antialias=mode) as renderer:
+            frames[mode] = renderer.render(snap, pose, lighting(preset("ClearNoon")))
+    for mode in ("fxaa", "msaa"):
+        for layer in ("labels", "depth", "instances"):
+            assert np.array_equal(getattr(frames[mode], layer), getattr(frames["none"], layer)), (mode, layer)
+        assert not np.array_equal(frames[mode].rgb, frames["none"].rgb), mode
+    with pytest.raises(ValueError, match="antialias must be one of fxaa, msaa, none, got 'ssaa'"):
+        RecordConfig(antialias="ssaa")

@@ -250,6 +250,20 @@ def test_check_finds_a_label_outside_the_table(reference, tmp_path):
     assert any("000000.png: label id(s) [99] outside" in p for p in report.problems)
 
 
+def test_check_finds_a_crack_in_the_ground(reference, tmp_path):
+    from simdata import classes
+
+    out = _copy(reference, tmp_path)
+    path = out / "episodes" / "town02" / "ep000" / "labels" / "000000.png"
+    labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    assert labels[-1, 5] == classes.ID["Road"]  # the bottom row is road, in front of the ego
+    labels[-1, 5] = classes.ID["Sky"]
+    cv2.imwrite(str(path), labels)
+    problems = check_dataset(out).problems
+    assert f"{path}: 1 Sky pixel(s) below the ground (a crack in the world)" in problems
+    assert f"{path}: Sky and depth 0 disagree" in problems
+
+
 def test_check_finds_a_town_in_two_splits(reference, tmp_path):
     out = _copy(reference, tmp_path)
     info = json.loads((out / INFO_JSON).read_text())
