@@ -15,7 +15,9 @@ import numpy as np
 
 from simdata.geometry import MeshData, add_box, add_cylinder, add_sphere, transform
 
-VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "shadow")
+VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "shadow", "rider", "skin")
+TWO_WHEELERS = ("bicycle", "motorcycle")
+VEHICLE_KINDS = ("passenger", "van", "bus", "truck", *TWO_WHEELERS)
 PERSON_PARTS = ("shirt", "trousers", "skin")
 # Lamps glow in the colour pass only, chosen per vehicle by bits of its pose (see
 # simdata.render): the same geometry is drawn lit or unlit, so weather and braking never
@@ -96,7 +98,10 @@ def _lights(parts: dict[str, MeshData], length: float, width: float, z: float, s
 
 @lru_cache(maxsize=64)
 def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -> dict[str, MeshData]:
-    """The parts of a vehicle of `kind` (passenger, van, bus, truck, or any other SUMO type)."""
+    """The parts of a vehicle of `kind` (one of VEHICLE_KINDS; any other SUMO type is drawn
+    as a passenger car)."""
+    if kind in TWO_WHEELERS:
+        return _two_wheeler(kind, length_m, width_m, height_m)
     parts = {name: MeshData() for name in VEHICLE_PARTS}
     # L: the body's length, inside the box (its lamps and tyres stay inside too)
     L, W, H = length_m - 2.0 * BODY_INSET_M, width_m, height_m
@@ -153,6 +158,41 @@ def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -
         (cabin_len * 0.92, W * 0.86, h_cabin * 0.1),
     )
     _lights(parts, L, W, z_lower + h_lower * 0.7)
+    return parts
+
+
+def _two_wheeler(kind: str, length_m: float, width_m: float, height_m: float) -> dict[str, MeshData]:
+    """A bicycle or motorcycle with its rider, inside the vehicle's box (as CARLA labels them,
+    the rider belongs to the vehicle)."""
+    parts = {name: MeshData() for name in VEHICLE_PARTS}
+    L, H = length_m - 2.0 * BODY_INSET_M, height_m
+    bottom = -H / 2.0
+    motor = kind == "motorcycle"
+    r = 0.3 if motor else 0.34
+    for x in (L / 2.0 - r, -(L / 2.0 - r)):
+        _wheel(parts["tyre"], x, 0.0, bottom + r, r, 0.12 if motor else 0.05)
+    seat_z = bottom + (0.8 if motor else 0.95)
+    if motor:
+        add_box(parts["body"], (0.05, 0.0, bottom + 0.55), (L * 0.5, 0.32, 0.4))  # engine and tank
+        add_box(parts["body"], (-0.35, 0.0, seat_z - 0.05), (0.6, 0.3, 0.1))  # seat
+        add_box(parts["body"], (L / 2.0 - r - 0.05, 0.0, bottom + 0.8), (0.1, 0.1, 0.55))  # fork
+        add_box(parts["body"], (L / 2.0 - r - 0.12, 0.0, bottom + 1.05), (0.06, 0.7, 0.05))  # handlebar
+        add_box(parts["headlight"], (L / 2.0 - r + 0.05, 0.0, bottom + 0.95), (LAMP_DEPTH_M, 0.16, 0.14))
+        add_box(parts["taillight"], (-L / 2.0 + 0.2, 0.0, seat_z), (LAMP_DEPTH_M, 0.12, 0.06))
+    else:
+        add_box(parts["body"], (0.0, 0.0, bottom + 0.75), (L - 2.0 * r, 0.05, 0.05))  # top tube
+        add_box(parts["body"], (-0.25, 0.0, bottom + 0.62), (0.05, 0.05, 0.62))  # seat tube
+        add_box(parts["body"], (L / 2.0 - r - 0.05, 0.0, bottom + 0.72), (0.05, 0.05, 0.75))  # fork
+        add_box(parts["body"], (L / 2.0 - r - 0.1, 0.0, bottom + 1.08), (0.05, 0.55, 0.04))  # handlebar
+        add_box(parts["body"], (-0.25, 0.0, seat_z), (0.24, 0.14, 0.05))  # saddle
+    # the rider: legs down to the pedals or pegs, torso leaning to the bars, arms, head
+    hip_x = -0.25 if not motor else -0.3
+    for side in (-1, 1):
+        add_box(parts["rider"], (hip_x + 0.15, side * 0.11, seat_z - 0.3), (0.14, 0.12, 0.55))
+    add_box(parts["rider"], (hip_x + 0.1, 0.0, seat_z + 0.3), (0.3, 0.36, 0.55))
+    for side in (-1, 1):
+        add_box(parts["rider"], (hip_x + 0.35, side * 0.2, seat_z + 0.38), (0.45, 0.08, 0.08))
+    add_sphere(parts["skin"], (hip_x + 0.18, 0.0, min(seat_z + 0.7, H / 2.0 - 0.12)), 0.11, subdivisions=1)
     return parts
 
 

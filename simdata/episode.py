@@ -119,6 +119,11 @@ def load_world(town_dir: Path) -> tuple[World, Any, dict[str, Any]]:
 
 
 HIGHWAY_WARMUP_S = 3.0  # highway-env's traffic starts spread out: a long warm-up only drives away
+# the last part of a town's warm-up that the ego drives in its traffic, so at frame 0 it is
+# moving, in traffic, somewhere its route took it
+EGO_WARMUP_S = 30.0
+EGO_START_SPEED_MPS, EGO_WAIT_S = 3.0, 40.0
+TURN_SHARE = 0.6
 
 
 def open_traffic(town_dir: Path, info: dict[str, Any], seed: int, step_length_s: float, warmup_s: float):
@@ -175,7 +180,7 @@ def box2d(camera: Camera, pose: np.ndarray, corners: np.ndarray) -> list[int] | 
 
 def annotate(frame, camera: Camera, pose: np.ndarray) -> list[dict[str, Any]]:
     """Every actor with at least one pixel in this frame: its instance id, traffic id, class,
-    3D box, 2D box (x0, y0, x1, y1) and pixel count, in the order the renderer drew them.
+    type, 3D box, 2D box (x0, y0, x1, y1) and pixel count, in the order the renderer drew them.
 
     One rule: an actor is listed exactly when its instance id is on some pixel, so every
     Vehicles and Pedestrian pixel belongs to one listed actor, however far or near.
@@ -192,6 +197,7 @@ def annotate(frame, camera: Camera, pose: np.ndarray) -> list[dict[str, Any]]:
                 "instance": actor.instance,
                 "id": actor.id,
                 "class": actor.class_name,
+                "type": actor.type,
                 "box3d": {
                     "center": [round(float(c), 3) for c in actor.center],
                     "size": [round(float(s), 3) for s in actor.size],
@@ -221,12 +227,31 @@ def record_episode(
     camera = config.camera()
     weather_at = config.weather_at()
     dt = 1.0 / config.fps
+    ego_warmup_s = 0.0 if is_highway_town(info) else min(EGO_WARMUP_S, config.warmup_s)
     with (
-        open_traffic(town_dir, info, config.seed, dt, config.warmup_s) as sim,
+        open_traffic(town_dir, info, config.seed, dt, config.warmup_s - ego_warmup_s) as sim,
         Renderer(static, atlas, camera, antialias=config.antialias) as renderer,
         EpisodeWriter(out_dir) as writer,
     ):
         ego = sim.add_ego()
+        if ego_warmup_s:
+            sim.drive(ego_warmup_s)
+            # frame 0 finds the ego on the move, following traffic, and near enough to a
+            # junction to reach it within the episode; there it turns left or right in
+            # TURN_SHARE of episodes
+            # (the last two are let go after EGO_WAIT_S, moving is not, for another EGO_WAIT_S)
+            reach_m = EGO_START_SPEED_MPS * config.frames / config.fps
+            for step in range(int(2 * EGO_WAIT_S * config.fps)):
+                moving = sim.snapshot().ego.speed_mps > EGO_START_SPEED_MPS
+                if moving and (
+                    step >= EGO_WAIT_S * config.fps
+                    or (sim.ego_to_junction_m() < reach_m and sim.ego_leader_m() is not None)
+                ):
+                    break
+                sim.drive(dt)
+            if np.random.default_rng([config.seed, 7]).random() < TURN_SHARE:
+                sim.route_ego_through_turn()
+        next_light = getattr(sim, "ego_next_light", lambda: None)
         t0 = sim.time_s
         for index in range(config.frames):
             snap = sim.step()
@@ -245,6 +270,7 @@ def record_episode(
                     "center": [round(c, 4) for c in e.center],
                     "yaw": round(e.yaw_rad, 6),
                     "speed_mps": round(e.speed_mps, 4),
+                    "next_light": next_light(),
                 },
                 "camera_pose": [[round(float(v), 6) for v in row] for row in pose],
                 "weather": params.to_dict(),

@@ -337,7 +337,14 @@ class RoadsideRecipe:
 FACADE_KINDS = ("tower", "apartment", "house", "shop", "old")
 
 # Vehicle kinds and the SUMO vehicle class each uses.
-VEHICLE_CLASSES = {"passenger": "passenger", "van": "delivery", "bus": "bus", "truck": "truck"}
+VEHICLE_CLASSES = {
+    "passenger": "passenger",
+    "van": "delivery",
+    "bus": "bus",
+    "truck": "truck",
+    "motorcycle": "motorcycle",
+    "bicycle": "bicycle",
+}
 
 
 @dataclass(frozen=True)
@@ -348,7 +355,12 @@ class DemandRecipe:
     van_per_hour: float = 60.0
     bus_per_hour: float = 12.0
     truck_per_hour: float = 30.0
+    motorcycle_per_hour: float = 30.0
+    bicycle_per_hour: float = 30.0
     pedestrians_per_hour: float = 900.0
+    # vehicles placed along the car lanes before the warm-up, per km of lane, in the mix of
+    # the rates above, so the streets are busy from the first step
+    vehicles_per_lane_km: float = 0.0
     # how long departures go on [s]; routes are computed for this whole span
     duration_s: float = 1800.0
     # shortest trip, straight-line between start and end edge [m]
@@ -364,6 +376,7 @@ class DemandRecipe:
         if self.duration_s < 60:
             raise ValueError(f"duration_s must be at least 60, got {self.duration_s}")
         _non_negative("min_trip_m", self.min_trip_m)
+        _non_negative("vehicles_per_lane_km", self.vehicles_per_lane_km)
 
 
 @dataclass(frozen=True)

@@ -236,11 +236,13 @@ def _stabilise_osmesa_context_key() -> None:
 
 @dataclass(frozen=True)
 class Placed:
-    """An actor drawn in a frame: its instance id, its traffic id and class, and its 3D box."""
+    """An actor drawn in a frame: its instance id, its traffic id, class and type (a SUMO
+    vehicle type, or "pedestrian"), and its 3D box."""
 
     instance: int
     id: str
     class_name: str
+    type: str
     center: tuple[float, float, float]
     size: tuple[float, float, float]
     yaw_rad: float
@@ -483,6 +485,8 @@ class Renderer:
                     "headlight": "headlight",
                     "taillight": "taillight",
                     "shadow": "tyre",
+                    "rider": "trousers1",
+                    "skin": "skin1",
                 },
             )
             rgb = tuple(c**2.2 for c in actors.PAINTS[paint_index])
@@ -677,7 +681,7 @@ class Renderer:
         near.sort(key=lambda item: item[0])
         placed = self._placed = []
         for _, v in near:
-            kind = v.type if v.type in ("passenger", "van", "bus", "truck") else "passenger"
+            kind = v.type if v.type in actors.VEHICLE_KINDS else "passenger"
             shape = (kind, round(v.length_m, 1), round(v.width_m, 1), round(v.height_m, 1))
             iid = self.instance_id(v.id)
             lamps = (actors.HEADLIGHTS_ON | actors.TAILLIGHTS_ON) if light.night > 0.25 else 0
@@ -687,7 +691,9 @@ class Renderer:
             pose[3, :2] = iid, lamps  # read back by the shaders (they restore [0, 0, 0, 1])
             self._vehicle_group((shape, actors.paint_index(v.id))).poses.append(pose)
             placed.append(
-                Placed(iid, v.id, "Vehicles", v.center, (v.length_m, v.width_m, v.height_m), v.yaw_rad)
+                Placed(
+                    iid, v.id, "Vehicles", v.type, v.center, (v.length_m, v.width_m, v.height_m), v.yaw_rad
+                )
             )
         persons = [
             p for p in snapshot.persons if self._near(eye, fwd, p.position, PERSON_RANGE_M) is not None
@@ -701,7 +707,15 @@ class Renderer:
             pose[3, 0] = iid
             self._person_groups[actors.clothes_index(p.id)].poses.append(pose)
             placed.append(
-                Placed(iid, p.id, "Pedestrian", tuple(float(c) for c in centre), tuple(high - low), p.yaw_rad)
+                Placed(
+                    iid,
+                    p.id,
+                    "Pedestrian",
+                    "pedestrian",
+                    tuple(float(c) for c in centre),
+                    tuple(high - low),
+                    p.yaw_rad,
+                )
             )
         offsets = {"r": 0.3, "y": 0.0, "g": -0.3}
         for head in self.world.signals:

@@ -58,6 +58,9 @@ VTYPES = {
     "van": dict(vClass="delivery", length="5.8", width="2.0", height="2.5", minGap="2.0"),
     "bus": dict(vClass="bus", length="12.0", width="2.5", height="3.2", minGap="2.5"),
     "truck": dict(vClass="truck", length="8.5", width="2.45", height="3.4", minGap="2.5"),
+    # two-wheelers: the box holds the rider too
+    "motorcycle": dict(vClass="motorcycle", length="2.2", width="0.9", height="1.6", minGap="1.5"),
+    "bicycle": dict(vClass="bicycle", length="1.8", width="0.65", height="1.75", minGap="1.0"),
 }
 PERSON_VTYPE = dict(vClass="pedestrian", length="0.3", width="0.55", height="1.75")
 

@@ -4,6 +4,10 @@ This is the only module that imports libsumo. A snapshot holds every vehicle as 
 (centre, not SUMO's front bumper), every person, and the state of every traffic-light link.
 An ego vehicle can be inserted or chosen; it is kept driving for as long as the simulation
 runs: given a new destination before its route ends, and re-routed when stuck.
+
+A town is populated before its warm-up: vehicles are placed along its car lanes (the
+style's `vehicles_per_lane_km`, in the mix of its demand) with far destinations, so the
+streets are busy from the first step, not only once the fringe's demand has driven in.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from types import TracebackType
 import numpy as np
 
 from simdata.network import read_network
+from simdata.recipe import VEHICLE_CLASSES, Recipe
 from simdata.towns import NET_FILE, SUMOCFG_FILE, read_town
 
 # SUMO's signal bits (TraCI VEH_SIGNAL_*).
@@ -26,6 +31,8 @@ SIGNAL_BRAKELIGHT = 1 << 3
 EGO_ID = "ego"
 _STUCK_AFTER_S = 20.0
 _ROUTE_LOOKAHEAD = 3  # give a new destination when this few edges remain
+_TOWN_PREFIX = "town."  # the vehicles placed along the lanes at the start
+_TOWN_REROUTE_S = 5.0  # how often they are checked for a new destination
 
 
 def _import_libsumo():
@@ -114,14 +121,20 @@ class Simulation:
     _active: Simulation | None = None
 
     def __init__(
-        self, town_dir: str | Path, *, seed: int = 0, step_length_s: float = 0.1, warmup_s: float = 0.0
+        self,
+        town_dir: str | Path,
+        *,
+        seed: int = 0,
+        step_length_s: float = 0.1,
+        warmup_s: float = 0.0,
+        vehicles_per_lane_km: float | None = None,
     ) -> None:
         if not step_length_s > 0:
             raise ValueError(f"step_length_s must be positive, got {step_length_s}")
         if warmup_s < 0:
             raise ValueError(f"warmup_s must be >= 0, got {warmup_s}")
         town_dir = Path(town_dir)
-        read_town(town_dir)  # raises with a hint if this is not a built town
+        info = read_town(town_dir)  # raises with a hint if this is not a built town
         for name in (SUMOCFG_FILE, NET_FILE):
             if not (town_dir / name).is_file():
                 raise FileNotFoundError(
@@ -131,6 +144,11 @@ class Simulation:
             raise RuntimeError(
                 "a Simulation is already running in this process (libsumo allows one); close it first"
             )
+        demand = Recipe.from_dict(info["recipe"]).demand if "recipe" in info else None
+        if vehicles_per_lane_km is None:
+            vehicles_per_lane_km = demand.vehicles_per_lane_km if demand is not None else 0.0
+        if vehicles_per_lane_km < 0:
+            raise ValueError(f"vehicles_per_lane_km must be >= 0, got {vehicles_per_lane_km}")
         self.town_dir = town_dir
         self.step_length_s = step_length_s
         self.network = read_network(town_dir / NET_FILE)
@@ -139,6 +157,8 @@ class Simulation:
         self._static: dict[str, tuple[str, str, float, float, float]] = {}
         self._ego: str | None = None
         self._ego_still_s = 0.0
+        self._steps = 0
+        self._town_edges: list[str] = []
         self._sumo.start(
             [
                 "sumo",
@@ -154,13 +174,100 @@ class Simulation:
                 "true",
                 "--collision.action",
                 "warn",
+                # dense towns gridlock: clear a blocked junction and move on a stuck vehicle
+                # well before SUMO's 300 s default
+                "--ignore-junction-blocker",
+                "15",
+                "--time-to-teleport",
+                "60",
             ]
         )
         Simulation._active = self
         self._lights = tuple(self._sumo.trafficlight.getIDList())
-        n_warm = int(round(warmup_s / step_length_s))
-        for _ in range(n_warm):
-            self._sumo.simulationStep()
+        if vehicles_per_lane_km > 0 and demand is not None:
+            self._populate(vehicles_per_lane_km, demand)
+        self.drive(warmup_s)
+
+    def _populate(self, per_lane_km: float, demand) -> None:
+        """Place vehicles along the car lanes, each with a far destination, in the demand's mix."""
+        types = set(self._sumo.vehicletype.getIDList())
+        kinds = [k for k in VEHICLE_CLASSES if k in types and getattr(demand, f"{k}_per_hour") > 0]
+        if not kinds:
+            return
+        mix = np.array([getattr(demand, f"{k}_per_hour") for k in kinds], dtype=np.float64)
+        edges = self._town_edges = self._ego_edges()
+        lane_km = (
+            np.array(
+                [
+                    sum(
+                        lane.length_m
+                        for lane in map(self.network.lanes.get, self.network.edges[e].lanes)
+                        if lane.is_driving
+                    )
+                    for e in edges
+                ]
+            )
+            / 1000.0
+        )
+        if not len(edges) or lane_km.sum() <= 0:
+            return
+        n = int(round(per_lane_km * lane_km.sum()))
+        starts = self._rng.choice(len(edges), size=n, p=lane_km / lane_km.sum())
+        chosen = self._rng.choice(len(kinds), size=n, p=mix / mix.sum())
+        targets = self._rng.integers(len(edges), size=(n, 4))
+        vehicle = self._sumo.vehicle
+        for i in range(n):
+            vid, route = f"{_TOWN_PREFIX}{kinds[chosen[i]]}.{i}", f"{_TOWN_PREFIX}route.{i}"
+            self._sumo.route.add(route, [edges[starts[i]]])
+            vehicle.add(
+                vid,
+                route,
+                typeID=kinds[chosen[i]],
+                depart="now",
+                departLane="random",
+                departPos="random_free",
+                departSpeed="random",
+            )
+            for t in targets[i]:
+                try:
+                    vehicle.changeTarget(vid, edges[int(t)])
+                except self._sumo.TraCIException:
+                    continue
+                if len(vehicle.getRoute(vid)) > _ROUTE_LOOKAHEAD:
+                    break
+            else:
+                vehicle.remove(vid)
+
+    def drive(self, seconds: float) -> None:
+        """Run the traffic (and the ego, if there is one) for `seconds` without snapshots."""
+        self._require_open()
+        for _ in range(int(round(seconds / self.step_length_s))):
+            self._advance()
+
+    def _advance(self) -> None:
+        self._sumo.simulationStep()
+        self._keep_ego_driving()
+        self._steps += 1
+        if self._steps % max(1, int(round(_TOWN_REROUTE_S / self.step_length_s))) == 0:
+            self._keep_town_driving()
+
+    def _keep_town_driving(self) -> None:
+        """Give the vehicles placed at the start a new far destination before they arrive, so
+        the town keeps its population (the demand's own vehicles come and go)."""
+        vehicle = self._sumo.vehicle
+        edges = self._town_edges
+        for vid in vehicle.getIDList():
+            if not vid.startswith(_TOWN_PREFIX) or vehicle.getRoadID(vid).startswith(":"):
+                continue
+            if len(vehicle.getRoute(vid)) - vehicle.getRouteIndex(vid) > _ROUTE_LOOKAHEAD:
+                continue
+            for t in self._rng.integers(len(edges), size=3):
+                try:
+                    vehicle.changeTarget(vid, edges[int(t)])
+                except self._sumo.TraCIException:
+                    continue
+                if len(vehicle.getRoute(vid)) - vehicle.getRouteIndex(vid) > _ROUTE_LOOKAHEAD:
+                    break
 
     # -- lifecycle -------------------------------------------------------------------------
     def close(self) -> None:
@@ -341,6 +448,74 @@ class Simulation:
         ego = self._require_ego()
         self._sumo.vehicle.setSpeed(ego, max(0.0, float(speed_mps)))
 
+    def ego_leader_m(self, within_m: float = 50.0) -> float | None:
+        """The gap [m] to the vehicle the ego follows, if one drives ahead within `within_m`."""
+        leader = self._sumo.vehicle.getLeader(self._require_ego(), within_m)
+        return float(leader[1]) if leader and leader[0] else None
+
+    def ego_to_junction_m(self) -> float:
+        """How far the ego is from the end of the edge it drives on (0 inside a junction)."""
+        ego = self._require_ego()
+        lane = self._sumo.vehicle.getLaneID(ego)
+        if lane.startswith(":"):
+            return 0.0
+        return float(self._sumo.lane.getLength(lane) - self._sumo.vehicle.getLanePosition(ego))
+
+    def route_ego_through_turn(self) -> bool:
+        """Route the ego to turn left or right at the next junction (one of the turns drawn
+        from the seed), then on to a far destination. False when no turn is possible there."""
+        ego = self._require_ego()
+        vehicle, sim = self._sumo.vehicle, self._sumo.simulation
+        edge_id = vehicle.getRoadID(ego)
+        edge = self.network.edges.get(edge_id)
+        if edge is None:
+            return False
+
+        def heading(shape, at_end):
+            a, b = (shape[-2], shape[-1]) if at_end else (shape[0], shape[1])
+            return math.atan2(b[1] - a[1], b[0] - a[0])
+
+        here = next(
+            (self.network.lanes[lane] for lane in edge.lanes if self.network.lanes[lane].is_driving), None
+        )
+        if here is None or len(here.shape) < 2:
+            return False
+        arrive = heading(here.shape, True)
+        turns = []
+        for other in self.network.road_edges():
+            if other.from_junction != edge.to_junction or other.to_junction == edge.from_junction:
+                continue
+            lane = next(
+                (self.network.lanes[x] for x in other.lanes if self.network.lanes[x].allows("passenger")),
+                None,
+            )
+            if lane is None or len(lane.shape) < 2:
+                continue
+            change = (heading(lane.shape, False) - arrive + math.pi) % (2 * math.pi) - math.pi
+            if math.radians(45) < abs(change) < math.radians(135):
+                turns.append(other.id)
+        candidates = self._ego_edges()
+        for index in self._rng.permutation(len(turns)):
+            turn = turns[int(index)]
+            if list(sim.findRoute(edge_id, turn).edges) != [edge_id, turn]:
+                continue  # no lane of this edge leads into that turn
+            for target in self._rng.permutation(len(candidates))[:10]:
+                onward = list(sim.findRoute(turn, candidates[int(target)]).edges)
+                if len(onward) > _ROUTE_LOOKAHEAD:
+                    vehicle.setRoute(ego, [edge_id, *onward])
+                    return True
+        return False
+
+    def ego_next_light(self) -> dict[str, float | str] | None:
+        """The next traffic light on the ego's route: its distance [m] and the state it shows
+        the ego (r, y, g, ...), or None when none lies ahead."""
+        ego = self._require_ego()
+        ahead = self._sumo.vehicle.getNextTLS(ego)
+        if not ahead:
+            return None
+        _, _, distance, state = ahead[0]
+        return {"distance_m": round(float(distance), 2), "state": str(state)}
+
     def ego_collided(self) -> bool:
         """Whether the ego was in a collision in the last step."""
         self._require_open()
@@ -355,8 +530,7 @@ class Simulation:
     def step(self) -> Snapshot:
         """Advance one step and return the new state."""
         self._require_open()
-        self._sumo.simulationStep()
-        self._keep_ego_driving()
+        self._advance()
         return self.snapshot()
 
     def _vehicle(self, vid: str) -> VehicleState:

@@ -128,31 +128,48 @@ class Ground:
     area: Polygon
 
 
+CLOSE_M = 0.02  # gaps narrower than twice this between lanes and junctions are closed
+
+
+def _closed(geom: shapely.Geometry) -> shapely.Geometry:
+    """`geom` with its hairline gaps, inlets and pinholes (where lane strips and junction
+    polygons almost meet) filled: a morphological closing, exact along straight edges."""
+    grown = geom.buffer(CLOSE_M, join_style="mitre", mitre_limit=4.0)
+    return grown.buffer(-CLOSE_M, join_style="mitre", mitre_limit=4.0)
+
+
 def plan_ground(network: Network) -> Ground:
     """Road = driving lanes and junctions; sidewalk = sidewalks and walking areas; the rest is blocks."""
     road_parts = [strip(lane.shape, lane.width_m) for lane in network.driving_lanes() if len(lane.shape) >= 2]
     road_parts += [
         Polygon(j.polygon) for j in network.junctions.values() if len(j.polygon) >= 3 and j.type != "dead_end"
     ]
-    road = unary_union([p.buffer(0) for p in road_parts if not p.is_empty])
+    road = _closed(unary_union([p.buffer(0) for p in road_parts if not p.is_empty]))
     walk_parts = [
         strip(lane.shape, lane.width_m) for lane in network.sidewalk_lanes() if len(lane.shape) >= 2
     ]
     walk_parts += [
         Polygon(w.polygon).buffer(0) for w in network.walking_areas.values() if len(w.polygon) >= 3
     ]
-    sidewalk = unary_union(walk_parts).difference(road) if walk_parts else Polygon()
+    sidewalk = _closed(unary_union(walk_parts)).difference(road) if walk_parts else Polygon()
     xmin, ymin, xmax, ymax = network.bounds
     area = box(xmin - MARGIN_M, ymin - MARGIN_M, xmax + MARGIN_M, ymax + MARGIN_M)
     blocks = clean(area.difference(unary_union([road, sidewalk])), min_area_m2=1.0)
     return Ground(road=road, sidewalk=sidewalk, blocks=blocks, area=area)
 
 
-def add_flat_skirted(mesh: MeshData, polygon: Polygon, z: float, *, uv_m: float, cell: int = 0) -> None:
-    """A flat ground piece at height z and its skirt, on one outline (so they share edges)."""
+def add_flat_skirted(
+    mesh: MeshData, polygon: Polygon, z: float, *, uv_m: float, cell: int = 0, underlay_m: float = 0.0
+) -> None:
+    """A flat ground piece at height z and its skirt, on one outline (so they share edges),
+    and its underlay: the piece's convex hull `underlay_m` below it, triangulated apart, so
+    a pinhole between the piece's own triangles shows the same ground, not the sky."""
     polygon = simplified(polygon)
     add_flat(mesh, polygon, z, uv_m=uv_m, cell=cell, simplify=False)
     add_skirt(mesh, polygon, z, cell=cell)
+    hull = polygon.convex_hull
+    if underlay_m > 0 and isinstance(hull, Polygon) and hull.area > 0:
+        add_flat(mesh, hull, z - underlay_m, uv_m=uv_m, cell=cell, simplify=False)
 
 
 def add_skirt(mesh: MeshData, polygon: Polygon, z: float, *, cell: int = 0) -> None:
@@ -167,7 +184,7 @@ def build_surfaces(parts: Parts, ground: Ground, seed: int) -> None:
     for tile, piece in parts.split(ground.road):
         # asphalt variants by tile, so neighbouring streets differ
         cell = int(rng.integers(ROAD_CELLS))
-        add_flat_skirted(parts.meshes[("road", tile)], piece, 0.0, uv_m=8.0, cell=cell)
+        add_flat_skirted(parts.meshes[("road", tile)], piece, 0.0, uv_m=8.0, cell=cell, underlay_m=0.03)
     for tile, piece in parts.split(ground.sidewalk):
         add_prism(
             parts.meshes[("sidewalk", tile)],
@@ -184,7 +201,9 @@ def build_surfaces(parts: Parts, ground: Ground, seed: int) -> None:
         # triangles meet shows paving, not the sky
         add_flat(parts.meshes[("sidewalk", tile)], piece, 0.0, uv_m=4.0, cell=SIDEWALK_PAVING)
     for tile, piece in parts.split(unary_union(ground.blocks)):
-        add_flat_skirted(parts.meshes[("terrain", tile)], piece, 0.0, uv_m=6.0, cell=TERRAIN_GRASS)
+        add_flat_skirted(
+            parts.meshes[("terrain", tile)], piece, 0.0, uv_m=6.0, cell=TERRAIN_GRASS, underlay_m=0.04
+        )
 
 
 def _offset(shape: np.ndarray, distance_m: float) -> LineString | None:

@@ -124,3 +124,51 @@ def test_a_vehicle_already_driving_can_be_chosen_as_ego(towns_dir):
         assert all(e is not None and e.id == chosen for e in egos)
         with pytest.raises(ValueError, match="'nobody' is not in the simulation"):
             sim.choose_ego("nobody")
+
+
+def test_a_town_is_populated_from_the_first_step_and_keeps_its_population(towns_dir):
+    from simdata.network import read_network
+
+    net = read_network(towns_dir / "town01" / "net.net.xml")
+    with Simulation(towns_dir / "town01", seed=2, warmup_s=1.0, vehicles_per_lane_km=10.0) as sim:
+        lane_km = (
+            sum(
+                lane.length_m
+                for e in sim._ego_edges()
+                for lane in map(net.lanes.get, net.edges[e].lanes)
+                if lane.is_driving
+            )
+            / 1000.0
+        )
+        placed = [v for v in sim.snapshot().vehicles if v.id.startswith("town.")]
+        # most of them find room on the first step; the rest wait for a gap
+        assert 0.6 * 10.0 * lane_km <= len(placed) <= 10.0 * lane_km + 1
+        assert {v.type for v in placed} >= {"passenger", "van"}
+        sim.drive(90.0)  # longer than most of their first trips: they get new destinations
+        kept = {v.id for v in sim.snapshot().vehicles} & {v.id for v in placed}
+        assert len(kept) >= 0.8 * len(placed)
+    with Simulation(towns_dir / "town01", seed=2, warmup_s=1.0, vehicles_per_lane_km=0.0) as sim:
+        assert not [v for v in sim.snapshot().vehicles if v.id.startswith("town.")]
+    with pytest.raises(ValueError, match="vehicles_per_lane_km must be >= 0"):
+        Simulation(towns_dir / "town01", vehicles_per_lane_km=-1.0)
+
+
+def test_the_ego_can_be_routed_through_a_turn_and_sees_the_next_light(towns_dir):
+    with Simulation(towns_dir / "town01", seed=3, warmup_s=5.0, vehicles_per_lane_km=0.0) as sim:
+        sim.add_ego()
+        sim.drive(3.0)
+        while sim.snapshot().ego is not None and sim._sumo.vehicle.getRoadID(sim.ego_id).startswith(":"):
+            sim.drive(0.1)
+        assert sim.route_ego_through_turn()
+        route = list(sim._sumo.vehicle.getRoute(sim.ego_id))
+        here = sim._sumo.vehicle.getRoadID(sim.ego_id)
+        turn = route[route.index(here) + 1]
+        a, b = (sim.network.lanes[sim.network.edges[e].lanes[-1]].shape for e in (here, turn))
+        change = math.degrees(
+            math.atan2(b[1][1] - b[0][1], b[1][0] - b[0][0])
+            - math.atan2(a[-1][1] - a[-2][1], a[-1][0] - a[-2][0])
+        )
+        assert 45 < abs((change + 180) % 360 - 180) < 135
+        light = sim.ego_next_light()  # town01 is a signalised grid
+        assert light is None or (light["distance_m"] >= 0 and isinstance(light["state"], str))
+        assert sim.ego_to_junction_m() >= 0

@@ -1,0 +1,71 @@
+"""Streets full of traffic: two-wheelers with riders, an ego that is moving at frame 0, and
+what simdata check says about the driving."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from simdata import actors
+from simdata.check import drive_summary, near_vehicle
+from simdata.dataset import FRAMES_JSONL
+from simdata.episode import RecordConfig, record_episode
+
+
+@pytest.mark.parametrize(
+    "kind, size", [("bicycle", (1.8, 0.65, 1.75)), ("motorcycle", (2.2, 0.9, 1.6)), ("bus", (12.0, 2.5, 3.2))]
+)
+def test_every_vehicle_kind_fits_its_box(kind, size):
+    parts = actors.vehicle_shape(kind, *size)
+    low, high = actors.bounds(parts)
+    half = np.array(size) / 2.0
+    assert (low >= -half - 1e-6).all() and (high <= half + 1e-6).all()
+    if kind in actors.TWO_WHEELERS:  # a rider sits on it: part of the vehicle, as in CARLA
+        assert not parts["rider"].empty and not parts["skin"].empty
+        assert high[2] > half[2] - 0.15  # the rider's head is near the top of the box
+
+
+def _meta(yaws, speeds, light=None, actors_=()):
+    return [
+        {
+            "ego": {"center": [0.0, 0.0, 0.75], "yaw": y, "speed_mps": v, "next_light": light},
+            "actors": list(actors_),
+        }
+        for y, v in zip(yaws, speeds, strict=True)
+    ]
+
+
+def test_the_drive_summary_finds_turns_red_stops_and_a_moving_start():
+    straight = _meta([0.0] * 5, [8.0] * 5)
+    assert drive_summary(straight) == {"turned": False, "red_stop": False, "moving_at_start": True}
+    turn = _meta(np.linspace(3.0, 3.0 + math.radians(80), 5), [6.0] * 5)  # across the +-pi seam
+    turn = [
+        {**m, "ego": {**m["ego"], "yaw": (m["ego"]["yaw"] + math.pi) % (2 * math.pi) - math.pi}} for m in turn
+    ]
+    assert drive_summary(turn)["turned"]
+    red = _meta([0.0] * 3, [2.0, 0.2, 0.0], light={"distance_m": 6.0, "state": "r"})
+    summary = drive_summary(red)
+    assert summary["red_stop"] and not summary["moving_at_start"]
+    green = _meta([0.0] * 3, [2.0, 0.2, 0.0], light={"distance_m": 6.0, "state": "G"})
+    assert not drive_summary(green)["red_stop"]
+
+
+def test_a_vehicle_counts_as_near_within_50_m_of_the_ego():
+    car = {"class": "Vehicles", "box3d": {"center": [30.0, 40.0, 0.75]}}  # 50 m away
+    far = {"class": "Vehicles", "box3d": {"center": [60.0, 0.0, 0.75]}}
+    person = {"class": "Pedestrian", "box3d": {"center": [1.0, 0.0, 0.9]}}
+    assert near_vehicle(_meta([0.0], [1.0], actors_=[car])[0])
+    assert not near_vehicle(_meta([0.0], [1.0], actors_=[far, person])[0])
+
+
+def test_the_ego_is_moving_at_frame_0_and_actors_name_their_type(towns_dir, tmp_path):
+    config = RecordConfig(frames=3, width=128, height=64, weather="ClearNoon", seed=6, warmup_s=40.0)
+    episode = record_episode(towns_dir / "town01", tmp_path / "ep", config)
+    lines = [json.loads(line) for line in (episode / FRAMES_JSONL).read_text().splitlines()]
+    assert lines[0]["ego"]["speed_mps"] > 3.0
+    assert "next_light" in lines[0]["ego"]
+    kinds = {a["type"] for line in lines for a in line["actors"]}
+    assert kinds and kinds <= {*actors.VEHICLE_KINDS, "pedestrian"}
