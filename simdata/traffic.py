@@ -159,9 +159,6 @@ class Simulation:
         self._ego_still_s = 0.0
         self._steps = 0
         self._town_edges: list[str] = []
-        sumo = self._sumo
-        self._vehicle_vars = (sumo.VAR_POSITION, sumo.VAR_ANGLE, sumo.VAR_SPEED, sumo.VAR_SIGNALS)
-        self._person_vars = (sumo.VAR_POSITION, sumo.VAR_ANGLE, sumo.VAR_SPEED)
         self._sumo.start(
             [
                 "sumo",
@@ -247,20 +244,8 @@ class Simulation:
         for _ in range(int(round(seconds / self.step_length_s))):
             self._advance()
 
-    def _step_sumo(self) -> None:
-        """One SUMO step; every vehicle and person that entered is subscribed to, so a
-        snapshot reads the whole town in two calls instead of a few per road user."""
-        sumo = self._sumo
-        sumo.simulationStep()
-        for vid in sumo.simulation.getDepartedIDList():
-            sumo.vehicle.subscribe(vid, self._vehicle_vars)
-        for pid in sumo.simulation.getDepartedPersonIDList():
-            sumo.person.subscribe(pid, self._person_vars)
-        for vid in sumo.simulation.getArrivedIDList():
-            self._static.pop(vid, None)
-
     def _advance(self) -> None:
-        self._step_sumo()
+        self._sumo.simulationStep()
         self._keep_ego_driving()
         self._steps += 1
         if self._steps % max(1, int(round(_TOWN_REROUTE_S / self.step_length_s))) == 0:
@@ -363,7 +348,7 @@ class Simulation:
                 self._ego = None
                 continue
             for _ in range(int(max_wait_s / self.step_length_s)):
-                self._step_sumo()
+                self._sumo.simulationStep()
                 if vehicle_id in self._sumo.vehicle.getIDList():
                     self._ego_still_s = 0.0
                     return vehicle_id
@@ -548,7 +533,7 @@ class Simulation:
         self._advance()
         return self.snapshot()
 
-    def _vehicle(self, vid: str, state: dict) -> VehicleState:
+    def _vehicle(self, vid: str) -> VehicleState:
         vehicle = self._sumo.vehicle
         static = self._static.get(vid)
         if static is None:
@@ -561,9 +546,8 @@ class Simulation:
             )
             self._static[vid] = static
         type_id, vclass, length, width, height = static
-        position, angle, speed, signals = (state[v] for v in self._vehicle_vars)
-        x, y = position
-        yaw = yaw_from_sumo_angle(angle)
+        x, y = vehicle.getPosition(vid)
+        yaw = yaw_from_sumo_angle(vehicle.getAngle(vid))
         # SUMO reports the front bumper; the box centre is half a length behind it
         cx, cy = x - 0.5 * length * math.cos(yaw), y - 0.5 * length * math.sin(yaw)
         return VehicleState(
@@ -575,25 +559,23 @@ class Simulation:
             length_m=length,
             width_m=width,
             height_m=height,
-            speed_mps=speed,
-            signals=int(signals),
+            speed_mps=vehicle.getSpeed(vid),
+            signals=vehicle.getSignals(vid),
         )
 
     def snapshot(self) -> Snapshot:
         """The current state, without stepping."""
         self._require_open()
-        # in SUMO's order of ids (the results' dict order is not promised)
-        states = self._sumo.vehicle.getAllSubscriptionResults()
-        vehicles = tuple(self._vehicle(vid, states[vid]) for vid in self._sumo.vehicle.getIDList())
+        for vid in self._sumo.simulation.getArrivedIDList():
+            self._static.pop(vid, None)
+        vehicles = tuple(self._vehicle(vid) for vid in self._sumo.vehicle.getIDList())
         person = self._sumo.person
-        people = person.getAllSubscriptionResults()
-        pos, ang, spd = self._person_vars
         persons = tuple(
             PersonState(
                 id=pid,
-                position=tuple(people[pid][pos]),
-                yaw_rad=yaw_from_sumo_angle(people[pid][ang]),
-                speed_mps=people[pid][spd],
+                position=tuple(person.getPosition(pid)),
+                yaw_rad=yaw_from_sumo_angle(person.getAngle(pid)),
+                speed_mps=person.getSpeed(pid),
             )
             for pid in person.getIDList()
         )
