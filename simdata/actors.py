@@ -202,18 +202,51 @@ def bounds(parts: dict[str, MeshData]) -> np.ndarray:
     return np.stack([points.min(axis=0), points.max(axis=0)])
 
 
-@lru_cache(maxsize=4)
-def person_shape(height_m: float = 1.75) -> dict[str, MeshData]:
-    """A standing person facing +x, feet at the origin."""
+@lru_cache(maxsize=16)
+def person_shape(height_m: float = 1.75, stride: int = 0) -> dict[str, MeshData]:
+    """A person facing +x, feet at the origin: standing (stride 0), or mid-stride with the
+    left leg forward (1) or back (-1), the arms swinging against the legs."""
     parts = {name: MeshData() for name in PERSON_PARTS}
     s = height_m / 1.75
+    hip, shoulder = 0.92 * s, 1.43 * s
     for side in (-1, 1):
         # the legs touch at the middle, so a person has no see-through gap at hip height
-        add_box(parts["trousers"], (0.0, side * 0.085 * s, 0.46 * s), (0.17 * s, 0.18 * s, 0.92 * s))
-        add_box(parts["shirt"], (0.0, side * 0.25 * s, 1.15 * s), (0.12 * s, 0.1 * s, 0.6 * s))
+        leg, arm = MeshData(), MeshData()
+        add_box(leg, (0.0, side * 0.085 * s, hip / 2.0), (0.17 * s, 0.18 * s, hip))
+        add_box(arm, (0.0, side * 0.25 * s, 1.15 * s), (0.12 * s, 0.1 * s, 0.6 * s))
+        swing = stride * side * STRIDE_SWING_RAD
+        parts["trousers"].extend(transform(leg, _pitch_about(swing, hip)))
+        parts["shirt"].extend(transform(arm, _pitch_about(-0.6 * swing, shoulder)))
     add_box(parts["shirt"], (0.0, 0.0, 1.15 * s), (0.24 * s, 0.4 * s, 0.62 * s))
     add_sphere(parts["skin"], (0.0, 0.0, 1.6 * s), 0.12 * s, subdivisions=1, squash=1.15)
+    if stride:  # mid-stride the hips are lower: the feet stay on the ground
+        lift = float(bounds(parts)[0, 2])
+        down = np.eye(4)
+        down[2, 3] = -lift
+        parts = {name: transform(mesh, down) for name, mesh in parts.items()}
     return parts
+
+
+STRIDE_SWING_RAD = math.radians(22.0)  # how far a leg swings from upright mid-stride
+STRIDE_M = 1.4  # a walker's gait cycle (two steps) covers this far
+
+
+def _pitch_about(angle_rad: float, z: float) -> np.ndarray:
+    """Rotation by `angle_rad` about the y axis through height z (positive: the lower end forward)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    m = np.eye(4)
+    m[:3, :3] = [[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]]
+    m[:3, 3] = m[:3, :3] @ np.array([0.0, 0.0, -z]) + np.array([0.0, 0.0, z])
+    return m
+
+
+def stride_of(person_id: str, speed_mps: float, time_s: float) -> int:
+    """Which of person_shape's strides a walker shows at `time_s`: 0 standing, else the
+    sign of its gait phase (set by how far it walked, offset by its id)."""
+    if speed_mps < 0.2:
+        return 0
+    phase = (time_s * speed_mps / STRIDE_M + (stable_hash(person_id) % 1000) / 1000.0) % 1.0
+    return int(round(math.sin(2.0 * math.pi * phase)))
 
 
 def pose_matrix(x: float, y: float, z: float, yaw_rad: float) -> np.ndarray:

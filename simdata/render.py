@@ -57,6 +57,16 @@ VEHICLE_RANGE_M = 150.0
 PERSON_RANGE_M = 80.0
 HEAD_RANGE_M = 90.0
 MSAA_SAMPLES = 4
+PERSON_LOOKS = 4  # trousers and skin combinations; shirts take their colour per person
+
+
+def paint_code(srgb) -> float:
+    """An sRGB colour (0..1) as the pose element the colour shader reads: 1 + 0xRRGGBB,
+    exact in a float32."""
+    r, g, b = (int(round(float(c) * 255.0)) for c in srgb)
+    return float(1 + (r << 16) + (g << 8) + b)
+
+
 # the last vertex-surface channel of actor parts (read by simdata/shaders/mesh.vert)
 PART_CODES = {"paint": 1.0, "headlight": 2.0, "taillight": 3.0}
 MAX_INSTANCES = 65535  # instance ids are uint16; 0 is "no actor"
@@ -369,7 +379,7 @@ class Renderer:
         self._tiles = self._build_tiles(world)
         self._vehicle_groups: dict[tuple, _Instanced] = {}
         self._texture, self._glow = texture, glow
-        self._person_groups = [self._person_group(g) for g in range(len(actors.CLOTHES))]
+        self._person_groups: dict[tuple[int, int], _Instanced] = {}
         self._lamp_groups = {c: self._lamp_group(c) for c in ("r", "y", "g")}
         self._camera_node = self.scene.add(
             pr.PerspectiveCamera(
@@ -471,9 +481,9 @@ class Renderer:
             paint.append(np.full(n, PART_CODES.get(cell_name, 0.0)))
         return mesh, np.concatenate(cells), np.concatenate(paint)
 
-    def _vehicle_group(self, key: tuple) -> _Instanced:
-        shape_key, paint_index = key
-        group = self._vehicle_groups.get(key)
+    def _vehicle_group(self, shape_key: tuple) -> _Instanced:
+        """One draw for every vehicle of a shape; each wears its own paint (see paint_code)."""
+        group = self._vehicle_groups.get(shape_key)
         if group is None:
             parts = actors.vehicle_shape(*shape_key)
             mesh, cells, paint = self._actor_mesh(
@@ -489,22 +499,30 @@ class Renderer:
                     "skin": "skin1",
                 },
             )
-            rgb = tuple(c**2.2 for c in actors.PAINTS[paint_index])
             group = _Instanced(
-                self, mesh, cells, "Vehicles", paint, self._material(self._texture, self._glow, rgb)
+                self, mesh, cells, "Vehicles", paint, self._material(self._texture, self._glow)
             )
-            self._vehicle_groups[key] = group
+            self._vehicle_groups[shape_key] = group
         return group
 
-    def _person_group(self, g: int) -> _Instanced:
-        parts = actors.person_shape()
-        mesh, cells, paint = self._actor_mesh(
-            parts, {"shirt": "paint", "trousers": f"trousers{g % N_TROUSERS}", "skin": f"skin{g % N_SKINS}"}
-        )
-        rgb = tuple(c**2.2 for c in actors.CLOTHES[g])
-        return _Instanced(
-            self, mesh, cells, "Pedestrian", paint, self._material(self._texture, self._glow, rgb)
-        )
+    def _person_group(self, variant: int, stride: int) -> _Instanced:
+        """One draw for every person of a look (trousers and skin) and stride; each wears
+        its own shirt colour (see paint_code)."""
+        group = self._person_groups.get((variant, stride))
+        if group is None:
+            mesh, cells, paint = self._actor_mesh(
+                actors.person_shape(stride=stride),
+                {
+                    "shirt": "paint",
+                    "trousers": f"trousers{variant % N_TROUSERS}",
+                    "skin": f"skin{variant % N_SKINS}",
+                },
+            )
+            group = _Instanced(
+                self, mesh, cells, "Pedestrian", paint, self._material(self._texture, self._glow)
+            )
+            self._person_groups[(variant, stride)] = group
+        return group
 
     def _lamp_group(self, colour: str) -> _Instanced:
         mesh = MeshData()
@@ -688,8 +706,9 @@ class Renderer:
             if v.braking:
                 lamps |= actors.TAILLIGHTS_ON
             pose = actors.pose_matrix(*v.center, v.yaw_rad)
-            pose[3, :2] = iid, lamps  # read back by the shaders (they restore [0, 0, 0, 1])
-            self._vehicle_group((shape, actors.paint_index(v.id))).poses.append(pose)
+            # read back by the shaders (they restore [0, 0, 0, 1])
+            pose[3, :3] = iid, lamps, paint_code(actors.PAINTS[actors.paint_index(v.id)])
+            self._vehicle_group(shape).poses.append(pose)
             placed.append(
                 Placed(
                     iid, v.id, "Vehicles", v.type, v.center, (v.length_m, v.width_m, v.height_m), v.yaw_rad
@@ -699,13 +718,15 @@ class Renderer:
             p for p in snapshot.persons if self._near(eye, fwd, p.position, PERSON_RANGE_M) is not None
         ]
         ground = self.world.ground_z(np.array([p.position for p in persons]).reshape(-1, 2))
-        low, high = actors.bounds(actors.person_shape())
         for p, z in zip(persons, ground, strict=True):
             iid = self.instance_id(p.id)
+            stride = actors.stride_of(p.id, p.speed_mps, snapshot.time_s)
+            low, high = actors.bounds(actors.person_shape(stride=stride))
             pose = actors.pose_matrix(p.position[0], p.position[1], float(z), p.yaw_rad)
             centre = pose[:3, :3] @ ((low + high) / 2.0) + pose[:3, 3]
-            pose[3, 0] = iid
-            self._person_groups[actors.clothes_index(p.id)].poses.append(pose)
+            look = actors.clothes_index(p.id)
+            pose[3, 0], pose[3, 2] = iid, paint_code(actors.CLOTHES[look])
+            self._person_group(look % PERSON_LOOKS, stride).poses.append(pose)
             placed.append(
                 Placed(
                     iid,
@@ -730,7 +751,7 @@ class Renderer:
                 self._lamp_groups[colour].poses.append(pose)
         groups = [
             *self._vehicle_groups.values(),
-            *self._person_groups,
+            *self._person_groups.values(),
             *self._lamp_groups.values(),
         ]
         for group in groups:

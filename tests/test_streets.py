@@ -69,3 +69,46 @@ def test_the_ego_is_moving_at_frame_0_and_actors_name_their_type(towns_dir, tmp_
     assert "next_light" in lines[0]["ego"]
     kinds = {a["type"] for line in lines for a in line["actors"]}
     assert kinds and kinds <= {*actors.VEHICLE_KINDS, "pedestrian"}
+
+
+def test_walkers_stride_and_standers_do_not():
+    assert actors.stride_of("ped.1", 0.0, 12.3) == 0
+    strides = {actors.stride_of("ped.1", 1.3, t / 10.0) for t in range(20)}
+    assert strides == {-1, 0, 1}  # a gait cycle of 1.4 m at 1.3 m/s passes all three
+    standing, forward = (actors.bounds(actors.person_shape(stride=s)) for s in (0, 1))
+    assert standing[1][0] - standing[0][0] < 0.3 < forward[1][0] - forward[0][0]  # legs apart
+    assert forward[0][2] == pytest.approx(0.0, abs=1e-6)  # feet stay on the ground
+
+
+def test_one_draw_per_shape_and_each_vehicle_wears_its_own_paint(towns_dir):
+    import dataclasses
+
+    from test_render import _car, _lane_view, _snap
+
+    from simdata.camera import Camera
+    from simdata.episode import load_world
+    from simdata.render import Renderer, paint_code
+    from simdata.weather import lighting, preset
+
+    assert paint_code((1.0, 0.0, 0.0)) == 1 + 0xFF0000 and paint_code((0.0, 0.0, 0.0)) == 1.0
+    world, atlas, _ = load_world(towns_dir / "town05")
+    camera = Camera(256, 128)
+    x, y, yaw = _lane_view(towns_dir)
+    f, left = (math.cos(yaw), math.sin(yaw)), (-math.sin(yaw), math.cos(yaw))
+    ids = next(
+        (a, b)
+        for a in (f"car{i}" for i in range(50))
+        for b in (f"car{j}" for j in range(50, 100))
+        if actors.PAINTS[actors.paint_index(a)][0] > 0.5 > actors.PAINTS[actors.paint_index(b)][0]
+    )  # a light and a dark paint
+    cars = [
+        dataclasses.replace(
+            _car(x + 12 * f[0] + s * 1.3 * left[0], y + 12 * f[1] + s * 1.3 * left[1], yaw), id=i
+        )
+        for s, i in zip((-1, 1), ids, strict=True)
+    ]
+    with Renderer(world, atlas, camera) as renderer:
+        frame = renderer.render(_snap(cars), camera.pose(x, y, yaw), lighting(preset("ClearNoon")))
+        assert len(renderer._vehicle_groups) == 1  # both in one instanced draw
+    light, dark = (frame.rgb[frame.instances == k].astype(float).mean() for k in (1, 2))
+    assert light > dark + 30

@@ -58,6 +58,8 @@ in vec2 uv_0;
 in vec2 uv_1;
 flat in vec4 surface;
 flat in float lamp_on;
+flat in vec3 paint_rgb;
+flat in float paint_on;
 out vec4 frag_color;
 
 const float ATLAS_CELL = 0.125;
@@ -101,7 +103,9 @@ void main()
 #ifdef HAS_BASE_COLOR_TEX
     base.rgb = to_linear(textureLod(material.base_color_texture, uv, lod).rgb);
 #endif
-    if (surface.a > 0.5 && surface.a < 1.5) base.rgb *= material.base_color_factor.rgb;
+    if (surface.a > 0.5 && surface.a < 1.5) {
+        base.rgb *= paint_on > 0.5 ? paint_rgb : material.base_color_factor.rgb;
+    }
     float wet = clamp(material.metallic_factor, 0.0, 1.0) * step(0.001, surface.b);
     base.rgb *= 1.0 - surface.b * wet;
     vec3 n = normalize(frag_normal);

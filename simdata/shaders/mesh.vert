@@ -28,6 +28,9 @@ out vec2 uv_1;
 flat out vec4 surface;
 // 1.0 where this vertex is a lamp its vehicle has switched on
 flat out float lamp_on;
+// the actor's own paint (linear RGB), when its pose carries one (paint_on 1.0)
+flat out vec3 paint_rgb;
+flat out float paint_on;
 // the label pass runs first and leaves its depth for this pass (tested with <=), so both
 // must compute positions bit for bit alike
 invariant gl_Position;
@@ -38,6 +41,7 @@ void main()
     // simdata.render): read them, then restore the rigid transform.
     mat4 pose = inst_m;
     int lamps = int(pose[1][3] + 0.5);
+    int paint_code = int(pose[2][3] + 0.5);  // 0: none, else 1 + sRGB packed as 0xRRGGBB
     pose[0][3] = 0.0;
     pose[1][3] = 0.0;
     pose[2][3] = 0.0;
@@ -66,6 +70,9 @@ void main()
 #else
     surface = vec4(0.0, 0.8, 0.0, 1.0);
 #endif
+    paint_on = paint_code > 0 ? 1.0 : 0.0;
+    int srgb = max(paint_code - 1, 0);
+    paint_rgb = pow(vec3((srgb >> 16) & 255, (srgb >> 8) & 255, srgb & 255) / 255.0, vec3(2.2));
     // surface.a: 1 paint, 2 head lamp (lamp bit 1), 3 tail lamp (lamp bit 2)
     int part = int(surface.a + 0.5);
     lamp_on = (part == 2 && (lamps & 1) != 0) || (part == 3 && (lamps & 2) != 0) ? 1.0 : 0.0;
