@@ -890,6 +890,8 @@ class Renderer:
             cy=self.camera.height / 2.0,
             rng=np.random.default_rng(seed),
             pitch_rad=math.radians(self.camera.pitch_deg),
+            pose=pose,
+            time_s=snapshot.time_s,
         )
         if timings is not None:
             t5 = time.perf_counter()

@@ -9,6 +9,7 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 
 # name: (low, high); high None means unbounded above
@@ -267,6 +268,7 @@ class Lighting:
         night: 0 by day, 1 at full night, in between during twilight.
         street_lamps_on: Whether street lamps (and headlights) should be lit.
         shadow_strength: How dark shadows are relative to lit ground, 0..1.
+        cloudiness: Cloud cover 0..1 (the clouds drawn in the sky).
     """
 
     sun_direction: tuple[float, float, float]
@@ -284,6 +286,7 @@ class Lighting:
     night: float
     street_lamps_on: bool
     shadow_strength: float
+    cloudiness: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """Returns the lighting as a JSON-ready dict (tuples become lists)."""
@@ -352,6 +355,7 @@ def lighting(params: WeatherParameters) -> Lighting:
         night=float(night),
         street_lamps_on=bool(night > 0.3 or brightness < 0.2),
         shadow_strength=float(shadow),
+        cloudiness=float(c),
     )
 
 
@@ -428,6 +432,147 @@ def _rain_streaks(h: int, w: int, rain: float, rng: np.random.Generator) -> np.n
     return alpha.reshape(h, w)
 
 
+CLOUD_HEIGHT_M = 1500.0  # the cloud layer the sky's rays meet
+CLOUD_SCALE_M = 900.0  # the size of its largest billows
+WIND_MPS = (6.0, 2.0)  # how it drifts
+SUN_RADIUS_RAD = math.radians(0.9)  # drawn larger than the true 0.27 deg so it shows at 512 px
+STARS_PER_PX = 0.0015
+
+
+def _lattice(seed: int) -> np.ndarray:
+    return np.random.default_rng([seed, 4099]).random((256, 256), dtype=np.float32)
+
+
+_LATTICE = _lattice(0)
+
+
+def _value_noise(x: np.ndarray, y: np.ndarray, octaves: int = 4) -> np.ndarray:
+    """Smooth noise in 0..1 at points (x, y), tiling every 256 units, several octaves."""
+    total, norm, amp = np.zeros_like(x), 0.0, 1.0
+    for _ in range(octaves):
+        xi, yi = np.floor(x), np.floor(y)
+        fx, fy = x - xi, y - yi
+        fx, fy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
+        i0, j0 = xi.astype(np.int64) & 255, yi.astype(np.int64) & 255
+        i1, j1 = (i0 + 1) & 255, (j0 + 1) & 255
+        top = _LATTICE[j0, i0] * (1 - fx) + _LATTICE[j0, i1] * fx
+        bottom = _LATTICE[j1, i0] * (1 - fx) + _LATTICE[j1, i1] * fx
+        total += amp * (top * (1 - fy) + bottom * fy)
+        norm += amp
+        amp *= 0.5
+        x, y = x * 2.03, y * 2.03
+    return total / norm
+
+
+def sky_details(
+    sky_rgb: np.ndarray,
+    directions: np.ndarray,
+    eye: np.ndarray,
+    light: Lighting,
+    time_s: float,
+    *,
+    stars: bool = True,
+) -> np.ndarray:
+    """The sky's colour (N, 3) sRGB 0..1 at N sky pixels looking along world `directions`
+    (N, 3, unit, z up) from `eye`, with clouds as dense as the cloudiness on a layer
+    CLOUD_HEIGHT_M up drifting with the wind, the sun's disc and glow by day, and the moon
+    and stars at night. `sky_rgb` is the plain gradient there."""
+    out = np.array(sky_rgb, dtype=np.float32, copy=True)
+    up = directions[:, 2]
+    day = 1.0 - light.night
+    # the sun (by day) or the moon (at night) is where the key light comes from
+    to_light = -np.asarray(light.sun_direction, dtype=np.float32)
+    angle = np.arccos(np.clip(directions @ to_light, -1.0, 1.0))
+    veil = 1.0 - 0.85 * light.cloudiness  # clouds hide the disc
+    if day > 0.1:
+        glow = np.exp(-((angle / math.radians(6.0)) ** 2))[:, None] * 0.35
+        disc = (angle < SUN_RADIUS_RAD)[:, None] * 1.0
+        sun = np.asarray(light.sun_rgb, dtype=np.float32)
+        out += (glow + disc) * sun * (veil * day)
+    else:
+        disc = (angle < 0.7 * SUN_RADIUS_RAD)[:, None]
+        out = np.where(disc, out + np.float32(0.55 * veil), out)
+        if stars:
+            out[star_mask(directions)] += np.float32(0.6 * veil * light.night)
+    if light.cloudiness > 0.02:
+        seen = up > 0.01
+        reach = CLOUD_HEIGHT_M / np.maximum(up[seen], 0.01)
+        px = (eye[0] + directions[seen, 0] * reach + WIND_MPS[0] * time_s) / CLOUD_SCALE_M
+        py = (eye[1] + directions[seen, 1] * reach + WIND_MPS[1] * time_s) / CLOUD_SCALE_M
+        density = _value_noise(px, py)
+        cover = light.cloudiness
+        lo = 0.72 - 0.45 * cover  # more cover: more of the noise counts as cloud
+        alpha = np.clip((density - lo) / 0.15, 0.0, 1.0) * np.clip(up[seen] * 6.0, 0.0, 1.0)
+        # white billows by day, greyer and darker-bellied as the cover closes, dim at night
+        lit = 0.08 + 0.92 * min(light.sun_intensity + 0.3, 1.0) * day
+        shade = (lit * (0.98 - 0.4 * cover) * (1.1 - 0.4 * density))[:, None]
+        tint = np.asarray(light.sky_horizon_rgb, dtype=np.float32) * 0.3 + 0.7
+        cloud = np.clip(shade * tint, 0.0, 1.0).astype(np.float32)
+        out[seen] = out[seen] * (1.0 - alpha[:, None]) + cloud * alpha[:, None]
+    return np.clip(out, 0.0, 1.0)
+
+
+def star_mask(directions: np.ndarray) -> np.ndarray:
+    """(N,) bool: the directions that hold a star, fixed points on the dome from a hash of
+    the direction's cell (about STARS_PER_PX of the sky)."""
+    az = np.arctan2(directions[:, 1], directions[:, 0])
+    up = directions[:, 2]
+    cell = (np.floor(az * 900.0).astype(np.int64) * 73856093) ^ (
+        np.floor(up * 900.0).astype(np.int64) * 19349663
+    )
+    return ((cell % 10007) < STARS_PER_PX * 10007) & (up > 0.05)
+
+
+SKY_DETAIL_STEP = 8  # clouds, sun and moon are computed on every 8th pixel and interpolated
+
+
+def _star_catalogue(n: int = 3000) -> np.ndarray:
+    """(n, 3) fixed unit directions above the horizon, uniform on the upper hemisphere."""
+    rng = np.random.default_rng(20261216)
+    z = rng.uniform(0.05, 1.0, n)
+    a = rng.uniform(0.0, 2.0 * np.pi, n)
+    r = np.sqrt(1.0 - z * z)
+    return np.column_stack([r * np.cos(a), r * np.sin(a), z])
+
+
+STARS = _star_catalogue()
+
+
+def _sky_detail_layer(
+    h: int, w: int, fy: float, cy: float, rows: np.ndarray, pose: np.ndarray, light: Lighting, time_s: float
+) -> np.ndarray:
+    """(H, W, 3) float32: what clouds, the sun or moon and stars add to the sky gradient."""
+    step = SKY_DETAIL_STEP
+    gh, gw = -(-h // step), -(-w // step)
+    gy = (np.arange(gh) + 0.5) * step - 0.5
+    gx = (np.arange(gw) + 0.5) * step - 0.5
+    ys, xs = np.repeat(gy, gw), np.tile(gx, gh)
+    dirs = sky_directions(pose, fy, w / 2.0, cy, ys, xs)
+    plain = rows[np.clip(np.rint(ys).astype(np.int64), 0, h - 1), 0]
+    delta = (sky_details(plain, dirs, pose[:3, 3], light, time_s, stars=False) - plain).reshape(gh, gw, 3)
+    layer = cv2.resize(delta, (gw * step, gh * step), interpolation=cv2.INTER_LINEAR)[:h, :w]
+    if light.night > 0.5:  # stars are points: the catalogue projected into the view
+        cam = (STARS - 0.0) @ np.asarray(pose, dtype=np.float64)[:3, :3]  # into camera axes
+        front = cam[:, 2] < -1e-3
+        u = fy * cam[front, 0] / -cam[front, 2] + w / 2.0
+        v = -fy * cam[front, 1] / -cam[front, 2] + cy
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        layer[v[inside].astype(np.int64), u[inside].astype(np.int64)] += np.float32(
+            0.6 * (1.0 - 0.85 * light.cloudiness) * light.night
+        )
+    return np.ascontiguousarray(layer, dtype=np.float32)
+
+
+def sky_directions(
+    pose: np.ndarray, fx: float, cx: float, cy: float, ys: np.ndarray, xs: np.ndarray
+) -> np.ndarray:
+    """World directions (N, 3), unit, of the pixel centres (ys, xs) of a pinhole camera at
+    `pose` (4x4 world-from-camera, OpenGL axes)."""
+    cam = np.stack([(xs + 0.5 - cx) / fx, -(ys + 0.5 - cy) / fx, -np.ones(len(xs))], axis=1)
+    world = cam @ np.asarray(pose, dtype=np.float64)[:3, :3].T
+    return (world / np.linalg.norm(world, axis=1, keepdims=True)).astype(np.float32)
+
+
 _local = threading.local()
 
 
@@ -452,6 +597,8 @@ def compose(
     cy: float,
     rng: np.random.Generator,
     pitch_rad: float = 0.0,
+    pose: np.ndarray | None = None,
+    time_s: float = 0.0,
 ) -> np.ndarray:
     """Adds sky, fog and rain to a rendered frame. Only colour changes; inputs are not modified.
 
@@ -463,6 +610,9 @@ def compose(
         cy: Principal point row [px].
         rng: Draws the rain streaks (a seeded generator reproduces them; unused without rain).
         pitch_rad: Camera pitch, positive looking up [rad].
+        pose: The camera's 4x4 world-from-camera pose; with it the sky gets clouds, the sun
+            or moon and stars (`sky_details`), without it the plain gradient.
+        time_s: Simulation time [s], which the clouds drift with.
 
     Returns:
         (H, W, 3) uint8 composited image.
@@ -480,7 +630,10 @@ def compose(
     is_sky = ~(depth_m > 0)
     fog_on, rain = light.fog_density_per_m > 0, light.rain
     # Channel-by-channel work on strided views: numpy broadcasts over a trailing axis of 3 slowly.
-    if not fog_on and rain <= 0:  # fast path: only the sky changes
+    layer = None
+    if pose is not None and is_sky.any():
+        layer = _sky_detail_layer(h, w, float(fy), float(cy), rows, pose, light, time_s)
+    if not fog_on and rain <= 0 and layer is None:  # fast path: only the sky changes
         out = rgb.copy()
         rows_u8 = np.round(rows * 255.0).astype(np.uint8)
         for c in range(3):
@@ -490,6 +643,8 @@ def compose(
     np.multiply(rgb, np.float32(1.0 / 255.0), out=img)
     for c in range(3):
         np.copyto(img[..., c], rows[..., c], where=is_sky)
+        if layer is not None:
+            np.add(img[..., c], layer[..., c], out=img[..., c], where=is_sky)
     if fog_on:  # transmittance T = exp(-sigma * max(depth - start, 0)); out = rgb T + fog (1 - T)
         np.subtract(depth_m, np.float32(light.fog_start_m), out=px, casting="same_kind")
         np.maximum(px, 0.0, out=px)

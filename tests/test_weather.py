@@ -259,3 +259,45 @@ def test_light_rain_on_a_tiny_image_has_no_streak_and_no_error():
     depth = np.full((8, 16), 10.0, np.float32)
     out = compose(rgb, depth, light, fy=8.0, cy=4.0, rng=np.random.default_rng(0))
     assert out.shape == (8, 16, 3) and out.dtype == np.uint8
+
+
+def test_the_sky_has_clouds_as_dense_as_the_cloudiness_a_sun_and_stars():
+    import dataclasses
+
+    from simdata.weather import WeatherParameters, sky_details, sky_directions
+
+    # the upper half of a 256x128 view, looking up from 1.5 m: all sky
+    pose = np.eye(4)
+    pose[:3, 3] = (0.0, 0.0, 1.5)
+    pitch = np.radians(30.0)  # looking north (+y), 30 degrees up; OpenGL axes: right, up, back
+    look = np.array([0.0, np.cos(pitch), np.sin(pitch)])
+    right = np.array([1.0, 0.0, 0.0])
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = right, np.cross(right, look), -look
+    ys, xs = np.nonzero(np.ones((64, 256), bool))
+    dirs = sky_directions(pose, 128.0, 128.0, 64.0, ys, xs)
+    assert (dirs[:, 2] > 0).all() and np.allclose(np.linalg.norm(dirs, axis=1), 1.0, atol=1e-5)
+    plain = np.full((len(ys), 3), 0.5, np.float32)
+
+    def clouded(cloudiness, alt=40.0, azimuth=200.0):
+        light = lighting(
+            WeatherParameters(cloudiness=cloudiness, sun_altitude_angle=alt, sun_azimuth_angle=azimuth)
+        )
+        return np.abs(sky_details(plain, dirs, pose[:3, 3], light, 0.0) - plain).max(axis=1) > 0.05
+
+    clear, half, overcast = (clouded(c).mean() for c in (0.0, 50.0, 95.0))
+    assert clear < half < overcast
+    # the sun straight ahead, low: its disc and glow brighten the sky around it
+    sun = lighting(WeatherParameters(cloudiness=0.0, sun_altitude_angle=30.0, sun_azimuth_angle=0.0))
+    bright = sky_details(plain, dirs, pose[:3, 3], sun, 0.0).max(axis=1)
+    assert bright.max() > 0.95
+    # at night, stars: sparse points brighter than the sky
+    night = lighting(preset("ClearNight"))
+    dark = np.full((len(ys), 3), 0.05, np.float32)
+    stars = (sky_details(dark, dirs, pose[:3, 3], night, 0.0) > 0.3).any(axis=1).mean()
+    assert 0.0 < stars < 0.01
+    # the clouds drift with time, and the same inputs give the same sky
+    light = lighting(WeatherParameters(cloudiness=60.0))
+    a, b = (sky_details(plain, dirs, pose[:3, 3], light, t) for t in (0.0, 60.0))
+    assert not np.array_equal(a, b)
+    assert np.array_equal(a, sky_details(plain, dirs, pose[:3, 3], light, 0.0))
+    assert dataclasses.replace(light, cloudiness=0.0).cloudiness == 0.0
