@@ -215,6 +215,15 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_actors(args: argparse.Namespace) -> int:
+    from simdata.gallery import render_actors  # noqa: PLC0415
+
+    path = render_actors(Path(args.town), Path(args.out), size=args.size)
+    if not args.quiet:
+        print(f"wrote {path}")
+    return 0
+
+
 def _cmd_gallery(args: argparse.Namespace) -> int:
     from simdata.gallery import render_gallery  # noqa: PLC0415
 
@@ -348,6 +357,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", action="append", metavar="NAME", help="only these presets (repeatable)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_gallery)
+
+    p = sub.add_parser(
+        "actors",
+        help="each vehicle type and people standing and mid-stride, RGB over labels, in one PNG",
+    )
+    p.add_argument("--town", required=True, metavar="TOWN_DIR")
+    p.add_argument("--out", required=True, metavar="FILE.png")
+    p.add_argument("--size", type=size_arg, default=(256, 160), metavar="WxH", help="of each view")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_actors)
 
     p = sub.add_parser(
         "generate",

@@ -112,3 +112,22 @@ def test_one_draw_per_shape_and_each_vehicle_wears_its_own_paint(towns_dir):
         assert len(renderer._vehicle_groups) == 1  # both in one instanced draw
     light, dark = (frame.rgb[frame.instances == k].astype(float).mean() for k in (1, 2))
     assert light > dark + 30
+
+
+def test_simdata_actors_draws_each_road_user(towns_dir, tmp_path):
+    from simdata import classes
+    from simdata.cli import main
+    from simdata.dataset import read_png
+    from simdata.gallery import ACTOR_LINEUP
+
+    out = tmp_path / "actors.png"
+    assert (
+        main(["actors", "--town", str(towns_dir / "town05"), "--out", str(out), "--size", "96x64", "-q"]) == 0
+    )
+    image = read_png(out)
+    assert image.shape == (128, 96 * (len(ACTOR_LINEUP) + 1), 3)
+    labels = image[64:]  # the colourised labels row
+    for k in range(len(ACTOR_LINEUP) + 1):
+        view = labels[:, 96 * k : 96 * (k + 1)].reshape(-1, 3)
+        cls = "Pedestrian" if k == len(ACTOR_LINEUP) else "Vehicles"
+        assert (view == classes.PALETTE[classes.ID[cls]]).all(axis=1).sum() > 20, (k, cls)
