@@ -61,11 +61,12 @@ def drive_summary(frames_meta: list[dict[str, Any]]) -> dict[str, bool]:
     egos = [m.get("ego", {}) for m in frames_meta]
     yaw = np.unwrap([float(e.get("yaw", 0.0)) for e in egos]) if egos else np.zeros(0)
     turned = bool(len(yaw)) and math.degrees(float(yaw.max() - yaw.min())) > TURN_DEG
+    lights = [e.get("next_light") or {} for e in egos]
     red_stop = any(
         float(e.get("speed_mps", 1.0)) < 0.5
-        and (e.get("next_light") or {}).get("state", "") in ("r", "R")
-        and float((e.get("next_light") or {}).get("distance_m", 1e9)) < RED_STOP_M
-        for e in egos
+        and light.get("state", "") in ("r", "R")
+        and float(light.get("distance_m", 1e9)) < RED_STOP_M
+        for e, light in zip(egos, lights, strict=True)
     )
     moving = bool(egos) and float(egos[0].get("speed_mps", 0.0)) > MOVING_MPS
     return {"turned": turned, "red_stop": red_stop, "moving_at_start": moving}
@@ -204,8 +205,8 @@ def _check_episode(
         report.near_vehicle_frames[split] = report.near_vehicle_frames.get(split, 0) + near_vehicle(m)
         for a in m.get("actors", []):
             if a.get("class") == "Vehicles":
-                kind = a.get("type", "?")
-                report.vehicle_types[kind] = report.vehicle_types.get(kind, 0) + 1
+                vtype = a.get("type", "?")
+                report.vehicle_types[vtype] = report.vehicle_types.get(vtype, 0) + 1
     kind = meta.get("weather", {}).get("kind", "?")
     kind = kind if kind == "dynamic" else meta.get("weather", {}).get("preset", kind)
     report.weather[kind] = report.weather.get(kind, 0) + 1

@@ -375,6 +375,8 @@ class Renderer:
         texture = pr.Texture(source=atlas.image, source_channels="RGB", sampler=sampler)
         glow = pr.Texture(source=atlas.glow, source_channels="RGB", sampler=sampler)
         self._world_mat = self._material(texture, glow)
+        # vehicles and people: one material, as each wears its own paint (see paint_code)
+        self._actor_mat = self._material(texture, glow)
         self._seg: dict = {}
         self._tiles = self._build_tiles(world)
         self._vehicle_groups: dict[tuple, _Instanced] = {}
@@ -409,9 +411,9 @@ class Renderer:
         self._install_hooks()
 
     # -- set-up ----------------------------------------------------------------------------
-    def _material(self, texture, glow, rgb=(1.0, 1.0, 1.0)):
+    def _material(self, texture, glow):
         return self._pr.MetallicRoughnessMaterial(
-            baseColorFactor=[*rgb, 1.0],
+            baseColorFactor=[1.0, 1.0, 1.0, 1.0],
             metallicFactor=0.0,
             roughnessFactor=0.8,
             emissiveFactor=[0.0, 0.0, 0.0],
@@ -499,9 +501,7 @@ class Renderer:
                     "skin": "skin1",
                 },
             )
-            group = _Instanced(
-                self, mesh, cells, "Vehicles", paint, self._material(self._texture, self._glow)
-            )
+            group = _Instanced(self, mesh, cells, "Vehicles", paint, self._actor_mat)
             self._vehicle_groups[shape_key] = group
         return group
 
@@ -518,9 +518,7 @@ class Renderer:
                     "skin": f"skin{variant % N_SKINS}",
                 },
             )
-            group = _Instanced(
-                self, mesh, cells, "Pedestrian", paint, self._material(self._texture, self._glow)
-            )
+            group = _Instanced(self, mesh, cells, "Pedestrian", paint, self._actor_mat)
             self._person_groups[(variant, stride)] = group
         return group
 

@@ -158,7 +158,7 @@ class Simulation:
         self._ego: str | None = None
         self._ego_still_s = 0.0
         self._steps = 0
-        self._town_edges: list[str] = []
+        self._drivable: list[str] | None = None
         self._sumo.start(
             [
                 "sumo",
@@ -195,7 +195,7 @@ class Simulation:
         if not kinds:
             return
         mix = np.array([getattr(demand, f"{k}_per_hour") for k in kinds], dtype=np.float64)
-        edges = self._town_edges = self._ego_edges()
+        edges = self._ego_edges()
         lane_km = (
             np.array(
                 [
@@ -228,15 +228,22 @@ class Simulation:
                 departPos="random_free",
                 departSpeed="random",
             )
-            for t in targets[i]:
-                try:
-                    vehicle.changeTarget(vid, edges[int(t)])
-                except self._sumo.TraCIException:
-                    continue
-                if len(vehicle.getRoute(vid)) > _ROUTE_LOOKAHEAD:
-                    break
-            else:
+            if not self._head_far(vid, [edges[int(t)] for t in targets[i]]):
                 vehicle.remove(vid)
+
+    def _head_far(self, vid: str, targets: list[str]) -> bool:
+        """Send `vid` to the first of `targets` that leaves it more than _ROUTE_LOOKAHEAD edges
+        to drive; False when none does."""
+        vehicle = self._sumo.vehicle
+        for target in targets:
+            try:
+                vehicle.changeTarget(vid, target)
+            except self._sumo.TraCIException:
+                continue
+            # before it departs, SUMO reports no route index: all of the route lies ahead
+            if len(vehicle.getRoute(vid)) - max(vehicle.getRouteIndex(vid), 0) > _ROUTE_LOOKAHEAD:
+                return True
+        return False
 
     def drive(self, seconds: float) -> None:
         """Run the traffic (and the ego, if there is one) for `seconds` without snapshots."""
@@ -255,19 +262,13 @@ class Simulation:
         """Give the vehicles placed at the start a new far destination before they arrive, so
         the town keeps its population (the demand's own vehicles come and go)."""
         vehicle = self._sumo.vehicle
-        edges = self._town_edges
+        edges = self._ego_edges()
         for vid in vehicle.getIDList():
             if not vid.startswith(_TOWN_PREFIX) or vehicle.getRoadID(vid).startswith(":"):
                 continue
             if len(vehicle.getRoute(vid)) - vehicle.getRouteIndex(vid) > _ROUTE_LOOKAHEAD:
                 continue
-            for t in self._rng.integers(len(edges), size=3):
-                try:
-                    vehicle.changeTarget(vid, edges[int(t)])
-                except self._sumo.TraCIException:
-                    continue
-                if len(vehicle.getRoute(vid)) - vehicle.getRouteIndex(vid) > _ROUTE_LOOKAHEAD:
-                    break
+            self._head_far(vid, [edges[int(t)] for t in self._rng.integers(len(edges), size=3)])
 
     # -- lifecycle -------------------------------------------------------------------------
     def close(self) -> None:
@@ -295,7 +296,10 @@ class Simulation:
 
     def _ego_edges(self) -> list[str]:
         """Normal edges long enough to start on, with a lane that passenger cars may use, not
-        leading to or from a dead end (a fringe road looks out of town)."""
+        leading to or from a dead end (a fringe road looks out of town). The ego's starts and
+        destinations, and those of the vehicles placed at the start; worked out once."""
+        if self._drivable is not None:
+            return self._drivable
         edges = []
         neighbours: dict[str, set[str]] = {}
         for edge in self.network.road_edges():
@@ -310,7 +314,8 @@ class Simulation:
                 and max(lane.length_m for lane in lanes) > 30.0
             ):
                 edges.append(edge.id)
-        return sorted(edges)
+        self._drivable = sorted(edges)
+        return self._drivable
 
     def add_ego(
         self,

@@ -436,7 +436,6 @@ CLOUD_HEIGHT_M = 1500.0  # the cloud layer the sky's rays meet
 CLOUD_SCALE_M = 900.0  # the size of its largest billows
 WIND_MPS = (6.0, 2.0)  # how it drifts
 SUN_RADIUS_RAD = math.radians(0.9)  # drawn larger than the true 0.27 deg so it shows at 512 px
-STARS_PER_PX = 0.0015
 
 
 def _lattice(seed: int) -> np.ndarray:
@@ -470,20 +469,19 @@ def sky_details(
     eye: np.ndarray,
     light: Lighting,
     time_s: float,
-    *,
-    stars: bool = True,
 ) -> np.ndarray:
     """The sky's colour (N, 3) sRGB 0..1 at N sky pixels looking along world `directions`
     (N, 3, unit, z up) from `eye`, with clouds as dense as the cloudiness on a layer
     CLOUD_HEIGHT_M up drifting with the wind, the sun's disc and glow by day, and the moon
-    and stars at night. `sky_rgb` is the plain gradient there."""
+    at night (the stars are points: `compose` projects them, see STARS). `sky_rgb` is the
+    plain gradient there."""
     out = np.array(sky_rgb, dtype=np.float32, copy=True)
     up = directions[:, 2]
     day = 1.0 - light.night
     # the sun (by day) or the moon (at night) is where the key light comes from
     to_light = -np.asarray(light.sun_direction, dtype=np.float32)
     angle = np.arccos(np.clip(directions @ to_light, -1.0, 1.0))
-    veil = 1.0 - 0.85 * light.cloudiness  # clouds hide the disc
+    veil = _veil(light)
     if day > 0.1:
         glow = np.exp(-((angle / math.radians(6.0)) ** 2))[:, None] * 0.35
         disc = (angle < SUN_RADIUS_RAD)[:, None] * 1.0
@@ -492,8 +490,6 @@ def sky_details(
     else:
         disc = (angle < 0.7 * SUN_RADIUS_RAD)[:, None]
         out = np.where(disc, out + np.float32(0.55 * veil), out)
-        if stars:
-            out[star_mask(directions)] += np.float32(0.6 * veil * light.night)
     if light.cloudiness > 0.02:
         seen = up > 0.01
         reach = CLOUD_HEIGHT_M / np.maximum(up[seen], 0.01)
@@ -512,15 +508,9 @@ def sky_details(
     return np.clip(out, 0.0, 1.0)
 
 
-def star_mask(directions: np.ndarray) -> np.ndarray:
-    """(N,) bool: the directions that hold a star, fixed points on the dome from a hash of
-    the direction's cell (about STARS_PER_PX of the sky)."""
-    az = np.arctan2(directions[:, 1], directions[:, 0])
-    up = directions[:, 2]
-    cell = (np.floor(az * 900.0).astype(np.int64) * 73856093) ^ (
-        np.floor(up * 900.0).astype(np.int64) * 19349663
-    )
-    return ((cell % 10007) < STARS_PER_PX * 10007) & (up > 0.05)
+def _veil(light: Lighting) -> float:
+    """How much of the sun, moon and stars the clouds let through."""
+    return 1.0 - 0.85 * light.cloudiness
 
 
 SKY_DETAIL_STEP = 8  # clouds, sun and moon are computed on every 8th pixel and interpolated
@@ -549,16 +539,16 @@ def _sky_detail_layer(
     ys, xs = np.repeat(gy, gw), np.tile(gx, gh)
     dirs = sky_directions(pose, fy, w / 2.0, cy, ys, xs)
     plain = rows[np.clip(np.rint(ys).astype(np.int64), 0, h - 1), 0]
-    delta = (sky_details(plain, dirs, pose[:3, 3], light, time_s, stars=False) - plain).reshape(gh, gw, 3)
+    delta = (sky_details(plain, dirs, pose[:3, 3], light, time_s) - plain).reshape(gh, gw, 3)
     layer = cv2.resize(delta, (gw * step, gh * step), interpolation=cv2.INTER_LINEAR)[:h, :w]
     if light.night > 0.5:  # stars are points: the catalogue projected into the view
-        cam = (STARS - 0.0) @ np.asarray(pose, dtype=np.float64)[:3, :3]  # into camera axes
+        cam = STARS @ np.asarray(pose, dtype=np.float64)[:3, :3]  # into camera axes
         front = cam[:, 2] < -1e-3
         u = fy * cam[front, 0] / -cam[front, 2] + w / 2.0
         v = -fy * cam[front, 1] / -cam[front, 2] + cy
         inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
         layer[v[inside].astype(np.int64), u[inside].astype(np.int64)] += np.float32(
-            0.6 * (1.0 - 0.85 * light.cloudiness) * light.night
+            0.6 * _veil(light) * light.night
         )
     return np.ascontiguousarray(layer, dtype=np.float32)
 

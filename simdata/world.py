@@ -76,12 +76,15 @@ class World:
     # the ground raised on a kerb (sidewalks), where people stand KERB_M above the road
     raised: shapely.Geometry | None = None
 
+    def __post_init__(self) -> None:
+        if self.raised is not None:
+            shapely.prepare(self.raised)  # ground_z asks it every frame
+
     def ground_z(self, xy: np.ndarray) -> np.ndarray:
         """Height [m] of the walkable ground at points `xy` (N, 2): KERB_M on a sidewalk, else 0."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         if self.raised is None or self.raised.is_empty or not len(xy):
             return np.zeros(len(xy))
-        shapely.prepare(self.raised)
         return np.where(shapely.contains_xy(self.raised, xy[:, 0], xy[:, 1]), KERB_M, 0.0)
 
     def tiles(self) -> set[tuple[int, int]]:

@@ -85,8 +85,13 @@ def test_people_stand_on_the_sidewalk_and_their_box_fits_the_body(towns_dir):
 
 
 def _braking_scene(towns_dir):
+    """town05's world, a 256x128 camera down a lane, and two cars ahead, the near one braking."""
     from test_render import _car, _lane_view, _snap
 
+    from simdata.camera import Camera
+
+    world, atlas, _ = load_world(towns_dir / "town05")
+    camera = Camera(256, 128)
     x, y, yaw = _lane_view(towns_dir)
     f = (math.cos(yaw), math.sin(yaw))
     cars = [
@@ -95,18 +100,14 @@ def _braking_scene(towns_dir):
         )
         for d in (8, 20)
     ]
-    return _snap(cars), x, y, yaw
+    return world, atlas, camera, _snap(cars), camera.pose(x, y, yaw)
 
 
 def test_lights_and_weather_change_rgb_only_in_the_renderer(towns_dir):
-    from simdata.camera import Camera
     from simdata.render import Renderer
     from simdata.weather import PRESETS, lighting, preset
 
-    world, atlas, _ = load_world(towns_dir / "town05")
-    camera = Camera(256, 128)
-    snap, x, y, yaw = _braking_scene(towns_dir)
-    pose = camera.pose(x, y, yaw)
+    world, atlas, camera, snap, pose = _braking_scene(towns_dir)
     out = {}
     with Renderer(world, atlas, camera) as renderer:
         for name in PRESETS:  # all 18
@@ -186,14 +187,10 @@ def test_fxaa_brings_a_jagged_edge_closer_to_its_coverage(slope):
 
 
 def test_antialiasing_changes_rgb_only(towns_dir):
-    from simdata.camera import Camera
     from simdata.render import Renderer
     from simdata.weather import lighting, preset
 
-    world, atlas, _ = load_world(towns_dir / "town05")
-    camera = Camera(256, 128)
-    snap, x, y, yaw = _braking_scene(towns_dir)
-    pose = camera.pose(x, y, yaw)
+    world, atlas, camera, snap, pose = _braking_scene(towns_dir)
     frames = {}
     for mode in ("none", "fxaa", "msaa"):
         with Renderer(world, atlas, camera, antialias=mode) as renderer:

@@ -262,8 +262,6 @@ def test_light_rain_on_a_tiny_image_has_no_streak_and_no_error():
 
 
 def test_the_sky_has_clouds_as_dense_as_the_cloudiness_a_sun_and_stars():
-    import dataclasses
-
     from simdata.weather import WeatherParameters, sky_details, sky_directions
 
     # the upper half of a 256x128 view, looking up from 1.5 m: all sky
@@ -290,14 +288,22 @@ def test_the_sky_has_clouds_as_dense_as_the_cloudiness_a_sun_and_stars():
     sun = lighting(WeatherParameters(cloudiness=0.0, sun_altitude_angle=30.0, sun_azimuth_angle=0.0))
     bright = sky_details(plain, dirs, pose[:3, 3], sun, 0.0).max(axis=1)
     assert bright.max() > 0.95
-    # at night, stars: sparse points brighter than the sky
+    # at night, stars: sparse points brighter than the sky, in a frame composed with the
+    # dataset camera's focal length (256 px)
     night = lighting(preset("ClearNight"))
-    dark = np.full((len(ys), 3), 0.05, np.float32)
-    stars = (sky_details(dark, dirs, pose[:3, 3], night, 0.0) > 0.3).any(axis=1).mean()
+    frame = compose(
+        np.zeros((128, 256, 3), np.uint8),
+        np.zeros((128, 256)),
+        night,
+        fy=256.0,
+        cy=64.0,
+        rng=np.random.default_rng(0),
+        pose=pose,
+    )
+    stars = (frame[:64] > 0.3 * 255).any(axis=2).mean()
     assert 0.0 < stars < 0.01
     # the clouds drift with time, and the same inputs give the same sky
     light = lighting(WeatherParameters(cloudiness=60.0))
     a, b = (sky_details(plain, dirs, pose[:3, 3], light, t) for t in (0.0, 60.0))
     assert not np.array_equal(a, b)
     assert np.array_equal(a, sky_details(plain, dirs, pose[:3, 3], light, 0.0))
-    assert dataclasses.replace(light, cloudiness=0.0).cloudiness == 0.0
