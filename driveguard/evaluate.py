@@ -18,14 +18,14 @@ import cv2
 import numpy as np
 import torch
 
-from driveguard import plots
+from driveguard import checkpoint, plots
 from driveguard.data import RestorationFrames
 from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
 from driveguard.filters import FILTERS, choose_parameters, get_filter
 from driveguard.metrics import Confusion, image_metrics, relative_drop
 from driveguard.models import get_model
 from driveguard.segment import load_segnet, predict
-from driveguard.train import BEST, LAST, config_from_checkpoint, pick_device
+from driveguard.train import config_from_checkpoint, pick_device
 from simdata.classes import colorize
 
 LEVELS = (0, 1, 2, 3, 4)
@@ -47,12 +47,8 @@ TILE = (256, 128)  # grid tiles, W x H
 
 
 def _load_restorer(run: Path, device: torch.device):
-    path = run / BEST if (run / BEST).is_file() else run / LAST
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"{run} holds no checkpoint (best.pt or last.pt); train it with `driveguard train`"
-        )
-    ckpt = torch.load(path, map_location=device, weights_only=False)
+    path = checkpoint.find(run, "checkpoint", "train it with `driveguard train`")
+    ckpt = checkpoint.load(path, device)
     if ckpt.get("model_name") not in ("ae", "scae", "stae"):
         raise ValueError(f"{path} is not a restorer checkpoint (model {ckpt.get('model_name')!r})")
     model = get_model(ckpt["model_name"], **ckpt.get("model_args", {})).to(device)

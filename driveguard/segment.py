@@ -24,12 +24,14 @@ from torch.nn import functional as F
 from torch.utils.data import Dataset as TorchDataset
 from tqdm import tqdm
 
+from driveguard import checkpoint
+from driveguard.checkpoint import BEST, LAST
 from driveguard.data import FrameCache, check_crop, load_split
 from driveguard.metrics import IGNORE, Confusion
-from driveguard.train import _log_row, _save, batch_indices, cosine_lr, pick_device
+from driveguard.train import _log_row, batch_indices, cosine_lr, pick_device
 from simdata import classes
 
-LAST, BEST, LOG = "last.pt", "best.pt", "log.csv"
+LOG = "log.csv"
 
 
 class SepConv(nn.Module):
@@ -272,10 +274,10 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
                 "config": asdict(cfg),
                 "metrics": metrics,
             }
-            _save(state, out / LAST)
+            checkpoint.save(state, out / LAST)
             if metrics["miou"] > best:
                 best = metrics["miou"]
-                _save(state, out / BEST)
+                checkpoint.save(state, out / BEST)
         _log_row(out / LOG, row, ["step", "epoch", "loss", "val_miou", "val_pixel_accuracy"])
     bar.close()
     metrics["images_per_s"] = images / max(time.perf_counter() - started, 1e-9)
@@ -284,7 +286,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
 
 def _segnet_checkpoint(path: Path, device: torch.device, fix: str) -> dict[str, Any]:
     """The checkpoint at `path`, refused when it is not of this SegNet (`fix` says what to do)."""
-    ckpt = torch.load(path, map_location=device, weights_only=False)
+    ckpt = checkpoint.load(path, device)
     if ckpt.get("model_name") != "segnet":
         raise ValueError(f"{path} is a {ckpt.get('model_name')} checkpoint, not a segmentation model")
     if ckpt.get("arch") != SegNet.arch:
@@ -296,11 +298,7 @@ def _segnet_checkpoint(path: Path, device: torch.device, fix: str) -> dict[str, 
 
 
 def load_segnet(run: str | Path, device: torch.device) -> SegNet:
-    path = Path(run) / BEST if (Path(run) / BEST).is_file() else Path(run) / LAST
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"{run} holds no segmentation checkpoint; train one with `driveguard train-seg`"
-        )
+    path = checkpoint.find(run, "segmentation checkpoint", "train one with `driveguard train-seg`")
     ckpt = _segnet_checkpoint(
         path, device, f"train a new one with `driveguard train-seg --out {run}-new` (or delete {run})"
     )

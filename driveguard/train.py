@@ -24,12 +24,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from driveguard import checkpoint
+from driveguard.checkpoint import BEST, LAST
 from driveguard.data import CityscapesFrames, Joined, RestorationFrames
 from driveguard.degrade import DEFAULT_PROFILE, get_profile
 from driveguard.losses import get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
 
-LAST, BEST, LOG = "last.pt", "best.pt", "log.csv"
+LOG = "log.csv"
 
 
 SCHEDULES = {"cosine": 4e-3, "paper": 1e-4}  # name -> default peak learning rate
@@ -227,12 +229,6 @@ def train_step(net, batch, optimizer, scaler, loss_fn, amp_dtype: torch.dtype | 
     return loss
 
 
-def _save(obj: dict[str, Any], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)  # a crash mid-save never leaves a broken checkpoint
-
-
 @torch.no_grad()
 def validate(
     model,
@@ -305,7 +301,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         path = out / LAST
         if not path.is_file():
             raise FileNotFoundError(f"nothing to resume: {path} does not exist")
-        ckpt = torch.load(path, map_location=device, weights_only=False)
+        ckpt = checkpoint.load(path, device)
         if ckpt["model_name"] != cfg.model:
             raise ValueError(
                 f"{path} holds a {ckpt['model_name']} model, but this run asks for {cfg.model}; "
@@ -326,7 +322,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         raise FileExistsError(
             f"{out} already holds a run; pass --resume to continue it, or choose another --out"
         )
-    model = get_model(cfg.model).to(device)
+    model = get_model(cfg.model, **(ckpt.get("model_args", {}) if ckpt else {})).to(device)
     if device.type == "cpu":
         model = model.to(memory_format=torch.channels_last)
     net = model
@@ -396,10 +392,10 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
                 "metrics": metrics,
                 "parameters": count_parameters(model),
             }
-            _save(state, out / LAST)
+            checkpoint.save(state, out / LAST)
             if score < best:
                 best = score
-                _save(state, out / BEST)
+                checkpoint.save(state, out / BEST)
         if rank == 0:
             _log(out / LOG, row)
         if writer is not None and rank == 0:

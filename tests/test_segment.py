@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from driveguard import checkpoint
 from driveguard.cli import main
 from driveguard.segment import SegConfig, SegNet, load_segnet, predict, train_seg
 from simdata import classes
@@ -45,7 +46,7 @@ def test_training_learns_the_tiny_dataset_and_checkpoints(data, tmp_path):
     labels = predict(model, np.zeros((32, 64, 3), np.uint8), torch.device("cpu"))
     assert labels.shape == (32, 64) and labels.dtype == np.uint8
     # a checkpoint of the model before the 1/4-resolution decoder is named, not half-loaded
-    old = torch.load(tmp_path / "seg" / "best.pt", weights_only=False)
+    old = checkpoint.load(tmp_path / "seg" / "best.pt")
     del old["arch"]
     (tmp_path / "old").mkdir()
     torch.save(old, tmp_path / "old" / "best.pt")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from driveguard import checkpoint
 from driveguard.cli import main
 from driveguard.data import RestorationFrames
 from driveguard.train import (
@@ -80,8 +81,8 @@ def test_two_steps_then_resume_for_two_equals_four_steps(data, tmp_path):
     train(_cfg(data, tmp_path / "a", max_steps=2, epochs=2), progress=False)
     train(_cfg(data, tmp_path / "a", max_steps=4, epochs=2, workers=1), resume=True, progress=False)
     train(_cfg(data, tmp_path / "b", max_steps=4, epochs=2), progress=False)
-    a = torch.load(tmp_path / "a" / LAST, weights_only=False)
-    b = torch.load(tmp_path / "b" / LAST, weights_only=False)
+    a = checkpoint.load(tmp_path / "a" / LAST)
+    b = checkpoint.load(tmp_path / "b" / LAST)
     assert a["step"] == b["step"] == 4
     for key, value in b["model"].items():
         assert torch.equal(a["model"][key], value), key
@@ -113,7 +114,7 @@ def test_the_schedule_warms_up_peaks_and_decays_and_paper_is_constant(data, tmp_
 
 def test_a_checkpoint_records_its_attack_profile(data, tmp_path):
     train(_cfg(data, tmp_path / "run", model="ae", max_steps=1, attacks="strong"), progress=False)
-    ckpt = torch.load(tmp_path / "run" / LAST, weights_only=False)
+    ckpt = checkpoint.load(tmp_path / "run" / LAST)
     assert config_from_checkpoint(ckpt).attacks == "strong"
     # checkpoints from before profiles were trained under today's `strong`, at the paper's rate
     legacy = {"config": {k: v for k, v in ckpt["config"].items() if k not in ("attacks", "schedule")}}
@@ -123,7 +124,7 @@ def test_a_checkpoint_records_its_attack_profile(data, tmp_path):
 
 def test_checkpoints_hold_what_resuming_needs_and_metrics_per_level(data, tmp_path):
     metrics = train(_cfg(data, tmp_path / "run", model="ae", max_steps=2), progress=False)
-    ckpt = torch.load(tmp_path / "run" / LAST, weights_only=False)
+    ckpt = checkpoint.load(tmp_path / "run" / LAST)
     assert {"model", "optimizer", "model_name", "step", "config", "metrics", "best_val"} <= set(ckpt)
     assert ckpt["model_name"] == "ae" and (tmp_path / "run" / "best.pt").is_file()
     assert set(metrics) >= {"0", "1", "2", "3", "4", "mean_1_4"}
@@ -211,7 +212,7 @@ def test_two_processes_under_torchrun_train_on_cpu(data, tmp_path):
         env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    ckpt = torch.load(out / LAST, weights_only=False)
+    ckpt = checkpoint.load(out / LAST)
     assert ckpt["step"] == 2 and ckpt["model_name"] == "scae"
 
 
