@@ -12,6 +12,8 @@ import math
 import os
 import queue as queue_module
 import shutil
+import signal
+import sys
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -186,20 +188,57 @@ def _world(town_dir: str):
     return load_world(Path(town_dir))
 
 
-def _init_worker(threads: int) -> None:
+# A test hook: the process that records frame N stops itself there (SIGSTOP), so that a test
+# can kill a run at a known point instead of racing it.
+HOLD_ENV = "SIMDATA_TEST_HOLD_AFTER_FRAMES"
+_PROGRESS = None  # a worker's queue to the parent's progress bar (set by _init_worker)
+
+
+def die_with_parent() -> None:
+    """Have the kernel kill this process when its parent dies (Linux; elsewhere nothing).
+
+    A worker whose parent was killed (kill -9, an OOM kill) would otherwise live on, holding
+    hundreds of MB and the run's files; stopped or busy in C code, it still ends."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes  # noqa: PLC0415
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() == 1:  # the parent died before the call: nobody is left to signal us
+        os._exit(1)
+
+
+def _init_worker(threads: int, progress) -> None:
+    global _PROGRESS
+    die_with_parent()
     # llvmpipe reads this when the first GL context is made: workers must not fight over cores
     os.environ["LP_NUM_THREADS"] = str(threads)
+    _PROGRESS = progress
 
 
 def record_task(town_dir: str, out_dir: str, config: dict[str, Any], split: str, progress=None) -> str:
-    """Record one episode; `progress`, a queue, receives 1 per frame."""
+    """Record one episode; `progress` (a queue; in a pool worker, the pool's) receives 1 per frame."""
     from simdata.episode import record_episode  # noqa: PLC0415
 
-    on_frame = (lambda _i: progress.put(1)) if progress is not None else None
+    progress = progress if progress is not None else _PROGRESS
+    hold = int(os.environ.get(HOLD_ENV, "0"))
+
+    def on_frame(_i: int) -> None:
+        if progress is not None:
+            progress.put(1)
+        if hold:
+            _frames_here[0] += 1
+            if _frames_here[0] == hold:
+                os.kill(os.getpid(), signal.SIGSTOP)
+
     record_episode(
         town_dir, out_dir, RecordConfig(**config), split=split, on_frame=on_frame, world=_world(town_dir)
     )
     return out_dir
+
+
+_frames_here = [0]  # frames recorded by this process (for the hold hook)
 
 
 def _run_local(jobs: list[tuple], workers: int, on_frames: Callable[[int], None]) -> None:
@@ -209,12 +248,12 @@ def _run_local(jobs: list[tuple], workers: int, on_frames: Callable[[int], None]
         return
     ctx = get_context("spawn")  # a fresh interpreter per worker: no forked GL or SUMO state
     threads = max(1, (os.cpu_count() or 1) // workers)
-    with (
-        ctx.Manager() as manager,
-        ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(threads,)) as pool,
-    ):
-        progress = manager.Queue()
-        futures = [pool.submit(record_task, *job, progress=progress) for job in jobs]
+    # the queue reaches the workers as they start (no manager process to outlive the run)
+    progress = ctx.Queue()
+    with ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(threads, progress)
+    ) as pool:
+        futures = [pool.submit(record_task, *job) for job in jobs]
         done = threading.Event()
 
         def drain() -> None:
@@ -232,6 +271,7 @@ def _run_local(jobs: list[tuple], workers: int, on_frames: Callable[[int], None]
         finally:
             done.set()
             reader.join()
+    progress.close()
 
 
 class _Counter:

@@ -68,7 +68,19 @@ def test_eval_writes_the_table_json_csv_and_grid(runs):
     grid = cv2.imread(str(root / "results" / "grid.png"))
     # a header, five levels and the blank-region row; clean, attacked, median and STAE columns
     assert grid.shape == (20 + 6 * 2 * 128, 4 * 256, 3)
-    assert "STAE(SSIM-MSE) is best on every metric" in (root / "results" / "findings.md").read_text()
+    # finding 3's verdict is the one the numbers give (lower MSE, higher everything else)
+    from driveguard.evaluate import METRICS
+
+    mean = report["mean_levels_1_4"]
+    best = all(
+        (mean["STAE(SSIM-MSE)"][k] < mean[m][k]) if k == "mse" else (mean["STAE(SSIM-MSE)"][k] > mean[m][k])
+        for m in report["methods"]
+        if m != "STAE(SSIM-MSE)"
+        for k in METRICS
+    )
+    text = (root / "results" / "findings.md").read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("3."))
+    assert ("**holds**" if best else "**does not hold**") in line
     plot = cv2.imread(str(root / "results" / "levels.png"))
     assert plot is not None and plot.shape[1] > 600 and plot.std() > 10
 

@@ -18,7 +18,7 @@ import pytest
 from simdata.check import check_dataset
 from simdata.cli import main
 from simdata.dataset import INFO_JSON, Dataset, EpisodeWriter, default_splits
-from simdata.generate import GenerateConfig, generate
+from simdata.generate import HOLD_ENV, GenerateConfig, generate
 
 TINY = GenerateConfig(
     towns=2,
@@ -85,37 +85,66 @@ def test_two_workers_give_the_same_bytes(towns_dir, reference, tmp_path):
     assert _files(out) == _files(reference)
 
 
+def _session(sid: int) -> list[tuple[int, str]]:
+    """(pid, state) of every live process of session `sid` (zombies are dead, left out)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # it ended as we looked
+            continue
+        if int(fields[3]) == sid and fields[0] != "Z":
+            found.append((int(stat.parent.name), fields[0]))
+    return found
+
+
+def _held_run(out: Path, workers: int, hold: int) -> subprocess.Popen:
+    """`simdata generate` of TINY in a session of its own, each recording process stopping
+    itself after `hold` frames (simdata.generate.HOLD_ENV)."""
+    cmd = [sys.executable, "-m", "simdata.cli", "generate", *TINY_ARGS, "--out", str(out)]
+    return subprocess.Popen(
+        [*cmd, "--workers", str(workers), "-q"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, HOLD_ENV: str(hold)},
+        start_new_session=True,
+    )
+
+
+def _wait_for(condition, seconds: float, what: str) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
 def test_a_killed_run_then_a_rerun_gives_the_same_bytes(towns_dir, reference, tmp_path):
     out = _with_towns(towns_dir, tmp_path / "ds")
-    cmd = [
-        sys.executable,
-        "-m",
-        "simdata.cli",
-        "generate",
-        *TINY_ARGS,
-        "--out",
-        str(out),
-        "--workers",
-        "1",
-        "-q",
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        partial = (
-            list((out / "episodes").glob("*/.*.partial-*/rgb/*.png")) if (out / "episodes").exists() else []
-        )
-        complete = list((out / "episodes").glob("*/ep*/episode.json")) if (out / "episodes").exists() else []
-        if partial and complete:  # one episode done, the next half written
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, "the run finished before it could be killed"
+    # it stops itself with one episode done and one frame of the next written
+    proc = _held_run(out, workers=1, hold=TINY.frames_per_episode + 1)
+    _wait_for(lambda: (proc.pid, "T") in _session(proc.pid), 120, "the run to hold")
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert list((out / "episodes").glob("*/.*.partial-*")), "a partial episode was left by the kill"
+    assert len(list((out / "episodes").glob("*/ep*/episode.json"))) == 1
+    assert len(list((out / "episodes").glob("*/.*.partial-*/rgb/*.png"))) == 1  # the partial episode
     generate(TINY, out, workers=1)
     assert _files(out) == _files(reference)
     assert not list((out / "episodes").glob("*/.*"))
+
+
+def test_killing_a_run_with_workers_ends_every_process_of_it(towns_dir, tmp_path):
+    out = _with_towns(towns_dir, tmp_path / "ds")
+    proc = _held_run(out, workers=2, hold=1)
+    try:
+        # both workers have recorded a frame and stopped themselves, mid-episode
+        _wait_for(lambda: sum(s == "T" for _, s in _session(proc.pid)) == 2, 120, "both workers to hold")
+        assert len(_session(proc.pid)) >= 3  # the run, its two workers (and multiprocessing's helpers)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        _wait_for(lambda: not _session(proc.pid), 5, "every process of the run to end")
+    finally:  # leave nothing behind if it failed
+        for pid, _ in _session(proc.pid):
+            os.kill(pid, signal.SIGKILL)
 
 
 def test_the_ray_backend_matches_the_local_one(towns_dir, reference, tmp_path):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import cv2
+import numpy as np
 import pytest
 import torch
 
@@ -42,12 +44,33 @@ def test_skips_and_streams_add_parameters_and_work():
     assert multiply_adds(get_model("ae"), 64, 32) < multiply_adds(get_model("stae"), 64, 32)
 
 
-def test_ssim_mse_equals_its_formula():
-    torch.manual_seed(1)
-    x, y = torch.rand(2, 3, 32, 32), torch.rand(2, 3, 32, 32)
-    expected = torch.mean((x - y) ** 2) + SSIM_WEIGHT * (1 - ssim(x, y))
-    assert float(ssim_mse_loss(x, y)) == pytest.approx(float(expected), rel=1e-6)
-    assert float(ssim(x, x)) == pytest.approx(1.0, abs=1e-5)
+def _reference_ssim(x: np.ndarray, y: np.ndarray) -> float:
+    """SSIM as Wang et al. (2004) define it, written out with OpenCV: an 11x11 Gaussian of
+    sigma 1.5, C1 = (0.01 L)^2, C2 = (0.03 L)^2, over the windows that fit in the image."""
+    c1, c2, r = 0.01**2, 0.03**2, 5
+
+    def blur(a):
+        return cv2.GaussianBlur(a, (11, 11), 1.5, borderType=cv2.BORDER_REFLECT)[r:-r, r:-r]
+
+    mx, my = blur(x), blur(y)
+    vx, vy, cov = blur(x * x) - mx**2, blur(y * y) - my**2, blur(x * y) - mx * my
+    return float(np.mean(((2 * mx * my + c1) * (2 * cov + c2)) / ((mx**2 + my**2 + c1) * (vx + vy + c2))))
+
+
+def test_ssim_and_ssim_mse_match_their_definitions():
+    # two flat images: only the luminance term is left, (2ab + C1) / (a^2 + b^2 + C1)
+    a, b = torch.full((1, 3, 32, 32), 0.5), torch.full((1, 3, 32, 32), 0.25)
+    flat = (2 * 0.5 * 0.25 + 1e-4) / (0.5**2 + 0.25**2 + 1e-4)
+    assert float(ssim(a, b)) == pytest.approx(flat, abs=1e-5)
+    assert float(ssim_mse_loss(a, b)) == pytest.approx(0.25**2 + SSIM_WEIGHT * (1 - flat), abs=1e-5)
+    assert float(ssim(a, a)) == pytest.approx(1.0, abs=1e-6)
+    # textured images, against the definition written out independently (per channel, then mean)
+    rng = np.random.default_rng(1)
+    x = rng.random((3, 40, 56), dtype=np.float32)
+    y = np.clip(0.7 * x + 0.3 * rng.random((3, 40, 56), dtype=np.float32), 0, 1).astype(np.float32)
+    expected = np.mean([_reference_ssim(x[c].astype(np.float64), y[c].astype(np.float64)) for c in range(3)])
+    measured = float(ssim(torch.from_numpy(x)[None], torch.from_numpy(y)[None]))
+    assert measured == pytest.approx(expected, abs=1e-5)
 
 
 @pytest.mark.parametrize("name, message", [("vit", "unknown model 'vit'"), ("l1", "unknown loss 'l1'")])

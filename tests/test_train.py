@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +171,13 @@ def test_resuming_with_another_model_is_refused(data, tmp_path, capsys):
     assert "pass --resume" in capsys.readouterr().err
 
 
+def _free_port() -> int:
+    """A TCP port no one listens on now (the OS picks it), for torchrun's rendezvous."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
 def test_two_processes_under_torchrun_train_on_cpu(data, tmp_path):
     import subprocess
     import sys
@@ -182,7 +190,7 @@ def test_two_processes_under_torchrun_train_on_cpu(data, tmp_path):
         "--nproc_per_node",
         "2",
         "--master_port",
-        "29533",
+        str(_free_port()),
         "-m",
         "driveguard.cli",
         "train",
