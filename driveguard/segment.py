@@ -28,7 +28,7 @@ from driveguard import checkpoint
 from driveguard.checkpoint import BEST, LAST
 from driveguard.data import FrameCache, check_crop, load_split
 from driveguard.metrics import IGNORE, Confusion
-from driveguard.train import _log_row, batch_indices, cosine_lr, pick_device
+from driveguard.train import _log_row, batch_indices, cosine_lr, pick_device, stop_if_diverged
 from simdata import classes
 
 LOG = "log.csv"
@@ -256,6 +256,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         loss.backward()
         optimizer.step()
         step += 1
+        stop_if_diverged(loss.item(), step, out)
         images += len(samples)
         bar.update(1)
         bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{images / (time.perf_counter() - started):.1f}")

@@ -195,6 +195,25 @@ def batch_indices(seed: int, step: int, steps_per_epoch: int, n: int, batch_size
     return order[k * batch_size : (k + 1) * batch_size]
 
 
+class Diverged(ValueError):
+    """Training met a NaN or infinite loss; the checkpoints on disk are the last good ones."""
+
+
+def stop_if_diverged(loss: float, step: int, out: Path) -> None:
+    """Raise Diverged, naming the step and what is saved, if `loss` is not a finite number."""
+    if math.isfinite(loss):
+        return
+    saved = (
+        f"{out / LAST} keeps the last good state (step {checkpoint.load(out / LAST)['step']})"
+        if (out / LAST).is_file()
+        else "nothing was saved yet"
+    )
+    raise Diverged(
+        f"the loss became {loss} at step {step}; training stopped and {saved}. Try a lower --lr "
+        "in a new --out"
+    )
+
+
 def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
     """The TrainConfig a checkpoint was trained with. Checkpoints from before attack profiles
     and schedules were trained under the `strong` attacks at the paper's constant rate."""
@@ -366,6 +385,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         epoch, lr = step // steps_per_epoch, learning_rate(cfg, step, total)
         loss = train_step(net, to_device(batch, device), optimizer, scaler, loss_fn, amp_dtype, lr)
         step += 1
+        stop_if_diverged(loss.item(), step, out)
         images += len(batch["clean"]) * world
         bar.update(1)
         seconds = time.perf_counter() - started - validating

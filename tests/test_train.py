@@ -251,3 +251,30 @@ def test_cityscapes_frames_give_previous_frames_and_join_training(data, tmp_path
         _cfg(data, tmp_path / "run", max_steps=2, cityscapes=str(tmp_path / "cs")), progress=False
     )
     assert "mean_1_4" in metrics
+
+
+def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(data, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run"
+    train(_cfg(data, out, epochs=1), progress=False)
+    good = (out / LAST).read_bytes()
+    steps = checkpoint.load(out / LAST)["step"]
+    from driveguard import train as train_module
+
+    real = train_module.get_loss
+
+    def nan_after_one_step(name):
+        loss_fn, calls = real(name), [0]
+
+        def poisoned(x, y):
+            calls[0] += 1
+            return loss_fn(x, y) * (float("nan") if calls[0] > 1 else 1.0)
+
+        return poisoned
+
+    monkeypatch.setattr(train_module, "get_loss", nan_after_one_step)
+    args = ["train", "--data", str(data), "--out", str(out), "--crop", "64x32", "--epochs", "3", "-q"]
+    assert main([*args, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert f"the loss became nan at step {steps + 2}" in err
+    assert f"{out / LAST} keeps the last good state (step {steps})" in err
+    assert (out / LAST).read_bytes() == good
