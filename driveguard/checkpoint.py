@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 import pickle
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -67,3 +69,18 @@ def find(run: Path, what: str, fix: str) -> Path:
         if (run / name).is_file():
             return run / name
     raise FileNotFoundError(f"{run} holds no {what} (best.pt or last.pt); {fix}")
+
+
+@contextmanager
+def run_folder(out: Path) -> Iterator[Path]:
+    """Make the run folder `out`; a run that fails before writing anything into a folder it made
+    takes the folder away again, so a bad input leaves no trace."""
+    out = Path(out)
+    made = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        yield out
+    except BaseException:
+        if made and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise

@@ -233,8 +233,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        out = getattr(args, "out", None)
+        if args.command in ("train", "train-seg", "eval") and out and Path(out).is_file():
+            raise NotADirectoryError(f"{out} is a file; give a folder to --out")
         return args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError) as err:
+    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as err:
         print(f"driveguard {args.command}: error: {err}", file=sys.stderr)
         return 2
 

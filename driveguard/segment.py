@@ -231,58 +231,59 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         raise FileExistsError(
             f"{out} already holds a run; pass --resume to continue it, or choose another --out"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    weights = class_weights(data, cfg.balance).to(device)
-    steps_per_epoch = max(1, len(data) // cfg.batch_size)
-    total = (
-        cfg.epochs * steps_per_epoch
-        if not cfg.max_steps
-        else min(cfg.max_steps, cfg.epochs * steps_per_epoch)
-    )
-    bar = tqdm(total=total, initial=step, desc="segnet", unit="step", disable=not progress)
-    started, images = time.perf_counter(), 0
-    model.train()
-    while step < total:
-        epoch = step // steps_per_epoch
-        data.set_epoch(epoch)
-        indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
-        samples = [data[int(i)] for i in indices]
-        x = torch.stack([s["rgb"] for s in samples]).to(device)
-        y = torch.stack([s["labels"] for s in samples]).to(device)
-        for group in optimizer.param_groups:
-            group["lr"] = cosine_lr(cfg.lr, cfg.warmup, step, total)
-        loss = F.cross_entropy(model(x), y, weight=weights, ignore_index=IGNORE)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        step += 1
-        stop_if_diverged(loss.item(), step, out)
-        images += len(samples)
-        bar.update(1)
-        bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{images / (time.perf_counter() - started):.1f}")
-        row: dict[str, Any] = {"step": step, "epoch": epoch, "loss": loss.item()}
-        if step % steps_per_epoch == 0 or step == total:
-            metrics = evaluate_seg(model, cfg.data, "val", cfg.val_frames, device)
-            row.update({"val_miou": metrics["miou"], "val_pixel_accuracy": metrics["pixel_accuracy"]})
-            state = {
-                "model": model.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "model_name": "segnet",
-                "arch": SegNet.arch,
-                "step": step,
-                "epoch": epoch,
-                "best_val": max(best, metrics["miou"]),
-                "config": asdict(cfg),
-                "metrics": metrics,
-            }
-            checkpoint.save(state, out / LAST)
-            if metrics["miou"] > best:
-                best = metrics["miou"]
-                checkpoint.save(state, out / BEST)
-        _log_row(out / LOG, row, ["step", "epoch", "loss", "val_miou", "val_pixel_accuracy"])
-    bar.close()
-    metrics["images_per_s"] = images / max(time.perf_counter() - started, 1e-9)
-    return metrics
+    with checkpoint.run_folder(out):
+        weights = class_weights(data, cfg.balance).to(device)
+        steps_per_epoch = max(1, len(data) // cfg.batch_size)
+        total = (
+            cfg.epochs * steps_per_epoch
+            if not cfg.max_steps
+            else min(cfg.max_steps, cfg.epochs * steps_per_epoch)
+        )
+        bar = tqdm(total=total, initial=step, desc="segnet", unit="step", disable=not progress)
+        started, images = time.perf_counter(), 0
+        model.train()
+        while step < total:
+            epoch = step // steps_per_epoch
+            data.set_epoch(epoch)
+            indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
+            samples = [data[int(i)] for i in indices]
+            x = torch.stack([s["rgb"] for s in samples]).to(device)
+            y = torch.stack([s["labels"] for s in samples]).to(device)
+            for group in optimizer.param_groups:
+                group["lr"] = cosine_lr(cfg.lr, cfg.warmup, step, total)
+            loss = F.cross_entropy(model(x), y, weight=weights, ignore_index=IGNORE)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            step += 1
+            stop_if_diverged(loss.item(), step, out)
+            images += len(samples)
+            bar.update(1)
+            seconds = time.perf_counter() - started
+            bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{images / seconds:.1f}")
+            row: dict[str, Any] = {"step": step, "epoch": epoch, "loss": loss.item()}
+            if step % steps_per_epoch == 0 or step == total:
+                metrics = evaluate_seg(model, cfg.data, "val", cfg.val_frames, device)
+                row.update({"val_miou": metrics["miou"], "val_pixel_accuracy": metrics["pixel_accuracy"]})
+                state = {
+                    "model": model.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "model_name": "segnet",
+                    "arch": SegNet.arch,
+                    "step": step,
+                    "epoch": epoch,
+                    "best_val": max(best, metrics["miou"]),
+                    "config": asdict(cfg),
+                    "metrics": metrics,
+                }
+                checkpoint.save(state, out / LAST)
+                if metrics["miou"] > best:
+                    best = metrics["miou"]
+                    checkpoint.save(state, out / BEST)
+            _log_row(out / LOG, row, ["step", "epoch", "loss", "val_miou", "val_pixel_accuracy"])
+        bar.close()
+        metrics["images_per_s"] = images / max(time.perf_counter() - started, 1e-9)
+        return metrics
 
 
 def _segnet_checkpoint(path: Path, device: torch.device, fix: str) -> dict[str, Any]:

@@ -368,65 +368,65 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         step, best = ckpt["step"], ckpt["best_val"]
-    out.mkdir(parents=True, exist_ok=True)
-    writer = _tensorboard(out) if rank == 0 else None
-    metrics: dict[str, Any] = ckpt["metrics"] if ckpt is not None else {}
-    bar = tqdm(
-        total=total,
-        initial=step,
-        desc=f"{cfg.model}/{cfg.loss}",
-        unit="step",
-        disable=not progress or rank != 0,
-    )
-    model.train()
-    started, images, validating = time.perf_counter(), 0, 0.0  # images/s leaves validation out
-    sampler = StepSampler(cfg.seed, step, total, steps_per_epoch, len(data), cfg.batch_size, rank, world)
-    for batch in step_batches(data, sampler, cfg.workers):  # this rank's shard of each batch
-        epoch, lr = step // steps_per_epoch, learning_rate(cfg, step, total)
-        loss = train_step(net, to_device(batch, device), optimizer, scaler, loss_fn, amp_dtype, lr)
-        step += 1
-        stop_if_diverged(loss.item(), step, out)
-        images += len(batch["clean"]) * world
-        bar.update(1)
-        seconds = time.perf_counter() - started - validating
-        bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{images / seconds:.1f}")
-        end_of_epoch = step % steps_per_epoch == 0 or step == total
-        row = {"step": step, "epoch": epoch, "loss": loss.item(), "lr": lr}
-        if end_of_epoch and rank == 0:
-            t0 = time.perf_counter()
-            metrics = validate(model, cfg.data, temporal, device, cfg.val_frames, cfg.seed, cfg.attacks)
-            validating += time.perf_counter() - t0
-            score = metrics["mean_1_4"]["mse"] + 0.1 * (1 - metrics["mean_1_4"]["ssim"])
-            row.update(
-                {f"val{lv}_{m}": metrics[str(lv)][m] for lv in range(5) for m in ("mse", "psnr", "ssim")}
-            )
-            state = {
-                "model": model.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "model_name": cfg.model,
-                "model_args": {"channels": list(model.channels)},
-                "step": step,
-                "epoch": epoch,
-                "best_val": min(best, score),
-                "config": asdict(cfg),
-                "metrics": metrics,
-                "parameters": count_parameters(model),
-            }
-            checkpoint.save(state, out / LAST)
-            if score < best:
-                best = score
-                checkpoint.save(state, out / BEST)
-        if rank == 0:
-            _log(out / LOG, row)
-        if writer is not None and rank == 0:
-            for key, value in row.items():
-                if key not in ("step", "epoch"):
-                    writer.add_scalar(key, value, step)
-    bar.close()
-    if writer is not None:
-        writer.close()
-    metrics["images_per_s"] = images / max(time.perf_counter() - started - validating, 1e-9)
-    return metrics
+    with checkpoint.run_folder(out):
+        writer = _tensorboard(out) if rank == 0 else None
+        metrics: dict[str, Any] = ckpt["metrics"] if ckpt is not None else {}
+        bar = tqdm(
+            total=total,
+            initial=step,
+            desc=f"{cfg.model}/{cfg.loss}",
+            unit="step",
+            disable=not progress or rank != 0,
+        )
+        model.train()
+        started, images, validating = time.perf_counter(), 0, 0.0  # images/s leaves validation out
+        sampler = StepSampler(cfg.seed, step, total, steps_per_epoch, len(data), cfg.batch_size, rank, world)
+        for batch in step_batches(data, sampler, cfg.workers):  # this rank's shard of each batch
+            epoch, lr = step // steps_per_epoch, learning_rate(cfg, step, total)
+            loss = train_step(net, to_device(batch, device), optimizer, scaler, loss_fn, amp_dtype, lr)
+            step += 1
+            stop_if_diverged(loss.item(), step, out)
+            images += len(batch["clean"]) * world
+            bar.update(1)
+            seconds = time.perf_counter() - started - validating
+            bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{images / seconds:.1f}")
+            end_of_epoch = step % steps_per_epoch == 0 or step == total
+            row = {"step": step, "epoch": epoch, "loss": loss.item(), "lr": lr}
+            if end_of_epoch and rank == 0:
+                t0 = time.perf_counter()
+                metrics = validate(model, cfg.data, temporal, device, cfg.val_frames, cfg.seed, cfg.attacks)
+                validating += time.perf_counter() - t0
+                score = metrics["mean_1_4"]["mse"] + 0.1 * (1 - metrics["mean_1_4"]["ssim"])
+                row.update(
+                    {f"val{lv}_{m}": metrics[str(lv)][m] for lv in range(5) for m in ("mse", "psnr", "ssim")}
+                )
+                state = {
+                    "model": model.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "model_name": cfg.model,
+                    "model_args": {"channels": list(model.channels)},
+                    "step": step,
+                    "epoch": epoch,
+                    "best_val": min(best, score),
+                    "config": asdict(cfg),
+                    "metrics": metrics,
+                    "parameters": count_parameters(model),
+                }
+                checkpoint.save(state, out / LAST)
+                if score < best:
+                    best = score
+                    checkpoint.save(state, out / BEST)
+            if rank == 0:
+                _log(out / LOG, row)
+            if writer is not None and rank == 0:
+                for key, value in row.items():
+                    if key not in ("step", "epoch"):
+                        writer.add_scalar(key, value, step)
+        bar.close()
+        if writer is not None:
+            writer.close()
+        metrics["images_per_s"] = images / max(time.perf_counter() - started - validating, 1e-9)
+        return metrics
 
 
 def _tensorboard(out: Path):

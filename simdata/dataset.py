@@ -75,7 +75,10 @@ def read_png(path: Path) -> np.ndarray:
     """An RGB, label or depth PNG as written by EpisodeWriter (RGB order for colour)."""
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
-        raise FileNotFoundError(f"cannot read image {path}")
+        raise FileNotFoundError(
+            f"cannot read image {path} (missing, truncated or not a PNG); `simdata check` lists every "
+            "such file, and a rerun of `simdata generate` after deleting the episode remakes it"
+        )
     return image[:, :, ::-1].copy() if image.ndim == 3 else image
 
 
@@ -190,6 +193,20 @@ def _unsupported(version: Any) -> str:
     )
 
 
+# (field, accepted types, in words) of every info.json field
+_INFO_TYPES = (
+    ("format_version", (int,), "an integer"),
+    ("generator_version", (str,), "a string"),
+    ("config", (dict,), "an object"),
+    ("classes", (list,), "a list"),
+    ("camera", (dict,), "an object"),
+    ("fps", (int, float), "a number"),
+    ("splits", (dict,), "an object"),
+    ("totals", (dict,), "an object"),
+    ("complete", (bool,), "true or false"),
+)
+
+
 @dataclass(frozen=True)
 class DatasetInfo:
     """info.json: what a dataset is and how it was made."""
@@ -206,6 +223,12 @@ class DatasetInfo:
     complete: bool = False
 
     def __post_init__(self) -> None:
+        for name, kinds, what in _INFO_TYPES:
+            value = getattr(self, name)
+            if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+                raise ValueError(f"{name} must be {what}, got {value!r}")
+        if not all(isinstance(t, list) and all(isinstance(x, str) for x in t) for t in self.splits.values()):
+            raise ValueError(f"splits must map each split to a list of towns, got {self.splits!r}")
         if self.format_version not in READABLE_FORMATS:
             raise ValueError(_unsupported(self.format_version))
         if not self.fps > 0:
@@ -280,7 +303,10 @@ class Dataset:
             data = json.loads(path.read_text(encoding="utf-8"))
         except json.JSONDecodeError as err:
             raise ValueError(f"{path} is not valid JSON: {err}") from err
-        self.info = DatasetInfo.from_dict(data)
+        try:
+            self.info = DatasetInfo.from_dict(data)
+        except (ValueError, TypeError, AttributeError) as err:
+            raise ValueError(f"{path}: {err}") from None
 
     @property
     def towns(self) -> list[str]:

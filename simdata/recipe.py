@@ -65,7 +65,10 @@ def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
                 raise ValueError(f"{where}.{name} must be an integer, got {value!r}")
             value = type(default)(value)
         kwargs[name] = value
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ValueError as err:  # a value out of range: say in which file and table
+        raise ValueError(f"{where}: {err}") from None
 
 
 @dataclass(frozen=True)

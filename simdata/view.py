@@ -217,6 +217,8 @@ def view(root: str | Path, episode: str | None = None, out: str | Path | None = 
     root = Path(root)
     dataset = Dataset(root)
     target = Path(out) if out else root / VIEW_DIR
+    if target.is_file() and not (episode is not None and target.suffix == ".mp4"):
+        raise NotADirectoryError(f"{target} is a file; give a folder to --out (or FILE.mp4 with --episode)")
     if episode is not None:
         match = [e for e in dataset.episodes() if e.key == episode]
         if not match:
