@@ -196,6 +196,12 @@ def _check_episode(
         except json.JSONDecodeError as err:
             report.problems.append(f"{ep / FRAMES_JSONL}: line {number + 1} is not JSON: {err}")
             frames_meta.append({})
+            continue
+        if frames_meta[-1].get("index", number) != number:
+            report.problems.append(
+                f"{ep / FRAMES_JSONL}: line {number + 1} is frame {frames_meta[-1].get('index')!r}, "
+                f"expected {number} (a gap or a repeat)"
+            )
     has_instances = int(meta.get("format_version", 1)) >= 2
     drive = drive_summary(frames_meta)
     report.episodes += 1

@@ -23,6 +23,7 @@ weather: weather changes the colour pass only.
 from __future__ import annotations
 
 import ctypes
+import itertools
 import math
 import os
 import subprocess
@@ -127,6 +128,7 @@ def _pyrender():
         _share_egl_display()
     prenderer.MAX_N_LIGHTS = max(prenderer.MAX_N_LIGHTS, POINT_LIGHTS)
     _patch_gl(prenderer)
+    _ordered_scene_nodes(pyrender.Scene)
     # the shadow map covers only the view's surroundings, so 1024 texels is 0.16 m each;
     # pyrender's 2048 costs a 4-megapixel depth pass per frame on a software rasteriser
     import pyrender.light as plight  # noqa: PLC0415
@@ -137,6 +139,35 @@ def _pyrender():
 
 
 _ACTIVE: list = [None]  # the Renderer drawing right now, read by the GL patches below
+
+
+def _ordered_scene_nodes(scene_class) -> None:
+    """List a pyrender scene's meshes and lights in the order they were added.
+
+    pyrender keeps them in sets, which iterate in an order set by memory addresses, so the
+    lights were bound, and summed by the shader, in an order that changed from run to run:
+    a last-bit difference that now and then rounded one RGB value the other way (1 pixel
+    in about 200 frames). Equally distant meshes were drawn in a changing order too."""
+    counter = itertools.count()
+    add_node = scene_class.add_node
+
+    def add_in_order(self, node, parent_node=None):
+        node._added = next(counter)
+        return add_node(self, node, parent_node)
+
+    def listed(*sets):
+        return property(lambda self: sorted(set().union(*(getattr(self, s) for s in sets)), key=_added))
+
+    scene_class.add_node = add_in_order
+    scene_class.mesh_nodes = listed("_mesh_nodes")
+    scene_class.point_light_nodes = listed("_point_light_nodes")
+    scene_class.spot_light_nodes = listed("_spot_light_nodes")
+    scene_class.directional_light_nodes = listed("_directional_light_nodes")
+    scene_class.light_nodes = listed("_point_light_nodes", "_spot_light_nodes", "_directional_light_nodes")
+
+
+def _added(node) -> int:
+    return node._added
 
 
 def _patch_gl(prenderer) -> None:

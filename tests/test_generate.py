@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -147,6 +148,21 @@ def test_killing_a_run_with_workers_ends_every_process_of_it(towns_dir, tmp_path
             os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.slow
+def test_400_frames_are_the_same_bytes_from_two_runs_with_one_and_two_workers(towns_dir, tmp_path):
+    # the scale at which a pixel used to differ (the light order of pyrender's sets): 8 episodes
+    # under drawn and dynamic weather, 400 frames of every layer at 256x128
+    config = dataclasses.replace(TINY, episodes_per_town=4, frames_per_episode=50, width=256, height=128)
+    one = _with_towns(towns_dir, tmp_path / "one")
+    generate(config, one, workers=1)
+    two = _with_towns(towns_dir, tmp_path / "two")
+    generate(config, two, workers=2)
+    files, again = _files(one), _files(two)
+    assert sum("/rgb/" in k for k in files) == 400
+    assert set(files) == set(again)
+    assert not sorted(k for k in files if files[k] != again[k])
+
+
 def test_the_ray_backend_matches_the_local_one(towns_dir, reference, tmp_path):
     pytest.importorskip("ray", reason="the Ray backend is the optional [ray] extra")
     out = _with_towns(towns_dir, tmp_path / "ds")
@@ -277,6 +293,42 @@ def test_check_finds_a_label_outside_the_table(reference, tmp_path):
     cv2.imwrite(str(path), labels)
     report = check_dataset(out)
     assert any("000000.png: label id(s) [99] outside" in p for p in report.problems)
+
+
+def _plant(out: Path, defect: str) -> tuple[Path, str]:
+    """Plant one defect in a copy of the reference dataset; the file and the problem check names."""
+    ep = out / "episodes" / "town02" / "ep000"
+    if defect == "extra frame":
+        shutil.copy(ep / "rgb" / "000000.png", ep / "rgb" / "000003.png")
+        return ep / "rgb", "1 frame(s) beyond n_frames=3, e.g. 000003.png"
+    if defect == "wrong size":
+        path = ep / "rgb" / "000001.png"
+        cv2.imwrite(str(path), np.zeros((16, 64, 3), np.uint8))
+        return path, "shape (16, 64, 3), expected (32, 64, 3)"
+    if defect == "index gap":
+        lines = (ep / "frames.jsonl").read_text().splitlines()
+        meta = json.loads(lines[2])
+        lines[2] = json.dumps({**meta, "index": 3})
+        (ep / "frames.jsonl").write_text("\n".join(lines) + "\n")
+        return ep / "frames.jsonl", "line 3 is frame 3, expected 2 (a gap or a repeat)"
+    if defect == "two splits":
+        info = json.loads((out / "info.json").read_text())
+        info["splits"]["val"] = ["town02"]
+        (out / "info.json").write_text(json.dumps(info))
+        return out / "info.json", "town town02 is in two splits: test and val"
+    assert defect == "frame count"
+    meta = json.loads((ep / "episode.json").read_text())
+    (ep / "episode.json").write_text(json.dumps({**meta, "n_frames": 4}))
+    return ep / "frames.jsonl", "3 lines for 4 frames"
+
+
+@pytest.mark.parametrize("defect", ["extra frame", "wrong size", "index gap", "two splits", "frame count"])
+def test_check_finds_each_planted_defect(reference, tmp_path, defect):
+    out = _copy(reference, tmp_path)
+    path, problem = _plant(out, defect)
+    problems = check_dataset(out).problems
+    assert any(p.startswith(f"{path}: {problem}") for p in problems), problems
+    assert main(["check", str(out), "-q"]) == 1
 
 
 def test_check_finds_a_crack_in_the_ground(reference, tmp_path):
