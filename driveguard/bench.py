@@ -34,12 +34,34 @@ def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
             prev = x if model.temporal else None
             seconds = _time(lambda m=model, x=x, p=prev: m(x, p), repeats)
             result["frames_per_s"][f"{name} b{batch}"] = round(batch / seconds, 1)
+    result["frames_per_s"].update(_onnx_runtime(width, height, repeats))
     img = (np.random.default_rng(0).random((height, width, 3)) * 255).astype(np.uint8)
     result["frames_per_s"]["median 3x3"] = round(1 / _time(lambda: cv2.medianBlur(img, 3), repeats * 4), 1)
     result["frames_per_s"]["bilateral d=9"] = round(
         1 / _time(lambda: cv2.bilateralFilter(img, 9, 75, 75), repeats * 4), 1
     )
     return result
+
+
+def _onnx_runtime(width: int, height: int, repeats: int) -> dict[str, float]:
+    """STAE at batch 1 on ONNX Runtime, exported from the same (untrained) weights as above."""
+    try:
+        import onnxruntime as ort  # noqa: PLC0415
+    except ImportError:
+        return {}
+    import tempfile  # noqa: PLC0415
+
+    from driveguard.restore import export_model  # noqa: PLC0415
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = f"{folder}/stae.onnx"
+        export_model(get_model("stae"), path, {})
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = torch.get_num_threads()
+        session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
+    x = np.random.default_rng(0).random((1, 3, height, width), dtype=np.float32)
+    seconds = _time(lambda: session.run(None, {"frame": x, "previous": x}), repeats)
+    return {"stae b1 ort": round(1 / seconds, 1)}
 
 
 def format_report(result: dict) -> str:

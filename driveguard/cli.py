@@ -114,6 +114,32 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_restore(args: argparse.Namespace) -> int:
+    from driveguard.restore import restore  # noqa: PLC0415 - torch is imported only without --onnx
+
+    report = restore(
+        args.input,
+        args.out,
+        run=args.run,
+        onnx=args.onnx,
+        attack=args.attack,
+        attacks=args.attacks,
+        side_by_side=args.side_by_side,
+        seed=args.seed,
+        device=args.device,
+        progress=not args.quiet,
+    )
+    print(json.dumps(report))
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from driveguard.restore import export  # noqa: PLC0415
+
+    print(f"wrote {export(args.run, args.out)}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from driveguard.bench import format_report, format_train_report, run_bench, train_bench  # noqa: PLC0415
 
@@ -211,6 +237,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE.json", help="also write every candidate's scores here")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_calibrate)
+    p = sub.add_parser("restore", help="restore an episode, a folder of images or a video: PNGs or an MP4")
+    p.add_argument(
+        "--input", required=True, metavar="IN", help="an episode folder, a folder of images or a video"
+    )
+    p.add_argument("--out", required=True, metavar="OUT", help="a folder for PNGs, or FILE.mp4")
+    p.add_argument("--run", metavar="RUN_DIR", help="a `driveguard train` run")
+    p.add_argument("--onnx", metavar="FILE.onnx", help="an exported restorer, run on ONNX Runtime (no torch)")
+    p.add_argument(
+        "--attack", type=int, choices=range(5), metavar="LEVEL", help="attack each frame first (0-4)"
+    )
+    p.add_argument("--attacks", help="attack profile for --attack (default: the restorer's)")
+    p.add_argument("--side-by-side", action="store_true", help="write attacked | restored | clean")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_restore)
+    p = sub.add_parser("export", help="a restorer as ONNX (dynamic height and width), checked")
+    p.add_argument("--run", required=True, metavar="RUN_DIR")
+    p.add_argument("--out", required=True, metavar="FILE.onnx")
+    p.set_defaults(func=_cmd_export)
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
     p.set_defaults(func=_cmd_info)

@@ -23,14 +23,12 @@ from driveguard.data import RestorationFrames
 from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
 from driveguard.filters import FILTERS, choose_parameters, get_filter
 from driveguard.metrics import Confusion, image_metrics, relative_drop
-from driveguard.models import get_model
 from driveguard.segment import load_segnet, predict
-from driveguard.train import config_from_checkpoint, pick_device
+from driveguard.train import pick_device
 from simdata.classes import colorize
 
 LEVELS = (0, 1, 2, 3, 4)
 METRICS = ("mse", "psnr", "ssim", "pixel_accuracy", "miou")
-LOSS_NAMES = {"mse": "MSE", "ssim": "SSIM", "ssim-mse": "SSIM-MSE"}
 
 # The paper's Table 2 (its own data: Cityscapes and CARLA, averaged over its noise levels;
 # segmentation on CARLA): MSE, PSNR, SSIM, pixel accuracy, IoU. Shown beside ours for reference.
@@ -44,17 +42,6 @@ PAPER_TABLE2 = {
     "median": (0.002277899, 28.1580106, 0.747806808, 0.5278731, 0.248135077),
 }
 TILE = (256, 128)  # grid tiles, W x H
-
-
-def _load_restorer(run: Path, device: torch.device):
-    path = checkpoint.find(run, "checkpoint", "train it with `driveguard train`")
-    ckpt = checkpoint.load(path, device)
-    if ckpt.get("model_name") not in ("ae", "scae", "stae"):
-        raise ValueError(f"{path} is not a restorer checkpoint (model {ckpt.get('model_name')!r})")
-    model = get_model(ckpt["model_name"], **ckpt.get("model_args", {})).to(device)
-    model.load_state_dict(ckpt["model"])
-    name = f"{ckpt['model_name'].upper()}({LOSS_NAMES.get(ckpt['config']['loss'], ckpt['config']['loss'])})"
-    return name, model.eval(), config_from_checkpoint(ckpt).attacks
 
 
 def choose_profile(runs: list[str], trained_under: list[str], attacks: str | None, cross: bool) -> str:
@@ -102,7 +89,7 @@ def evaluate(
     The attacks are the profile the restorers were trained under (see choose_profile)."""
     dev = pick_device(device)
     segnet = load_segnet(seg_run, dev)
-    loaded = [_load_restorer(Path(r), dev) for r in runs]
+    loaded = [checkpoint.load_restorer(Path(r), dev) for r in runs]
     profile = choose_profile(runs, [p for _, _, p in loaded], attacks, cross_profile)
     restorers = [(name, model) for name, model, _ in loaded]
     names = [name for name, _ in restorers]

@@ -149,18 +149,20 @@ def test_killing_a_run_with_workers_ends_every_process_of_it(towns_dir, tmp_path
 
 
 @pytest.mark.slow
-def test_400_frames_are_the_same_bytes_from_two_runs_with_one_and_two_workers(towns_dir, tmp_path):
+def test_400_frames_are_the_same_bytes_from_run_to_run_and_with_two_workers(towns_dir, tmp_path):
     # the scale at which a pixel used to differ (the light order of pyrender's sets): 8 episodes
     # under drawn and dynamic weather, 400 frames of every layer at 256x128
     config = dataclasses.replace(TINY, episodes_per_town=4, frames_per_episode=50, width=256, height=128)
-    one = _with_towns(towns_dir, tmp_path / "one")
-    generate(config, one, workers=1)
-    two = _with_towns(towns_dir, tmp_path / "two")
-    generate(config, two, workers=2)
-    files, again = _files(one), _files(two)
+    runs = {}
+    for name, workers in (("first", 1), ("second", 1), ("two workers", 2)):
+        runs[name] = _with_towns(towns_dir, tmp_path / name.replace(" ", "-"))
+        generate(config, runs[name], workers=workers)
+    files = _files(runs["first"])
     assert sum("/rgb/" in k for k in files) == 400
-    assert set(files) == set(again)
-    assert not sorted(k for k in files if files[k] != again[k])
+    for name in ("second", "two workers"):
+        again = _files(runs[name])
+        assert set(files) == set(again), name
+        assert not sorted(k for k in files if files[k] != again[k]), name
 
 
 def test_the_ray_backend_matches_the_local_one(towns_dir, reference, tmp_path):

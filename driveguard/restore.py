@@ -1,0 +1,304 @@
+"""`driveguard restore` and `driveguard export`: a trained restorer in front of a camera.
+
+`restore` streams frames in order from an episode folder, a folder of images or a video
+file, carries the previous frame for STAE, and writes a folder of PNGs or an MP4; with
+`--attack LEVEL` it first attacks each frame (one attack drawn for the stream, as a
+tampered camera would keep it), and `--side-by-side` shows attacked | restored | clean.
+A frame whose sides are not multiples of 16 is padded (reflected) and cropped back.
+
+`export` writes a restorer as ONNX with dynamic batch, height and width (STAE takes two
+inputs, `frame` and `previous`), checked with onnx.checker; `restore --onnx FILE` runs it
+on ONNX Runtime, and that path never imports torch.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+# metadata keys of an exported model (what `restore --onnx` checks it is given)
+META_MODEL, META_NAME, META_ATTACKS = "driveguard_model", "driveguard_name", "driveguard_attacks"
+
+
+# -- input ---------------------------------------------------------------------------------
+class Frames:
+    """The frames of an episode folder (its rgb/), a folder of images or a video, as RGB uint8."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.files: list[Path] = []
+        self.fps = 10.0
+        if self.path.is_dir():
+            folder = self.path / "rgb" if (self.path / "rgb").is_dir() else self.path
+            self.files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            if not self.files:
+                raise ValueError(
+                    f"{self.path} holds no images ({', '.join(IMAGE_SUFFIXES)}); give an episode folder, "
+                    "a folder of images or a video file"
+                )
+            self.count = len(self.files)
+            first = self._image(self.files[0])
+        elif self.path.is_file() and self.path.suffix.lower() in VIDEO_SUFFIXES:
+            capture = cv2.VideoCapture(str(self.path))
+            ok, frame = capture.read() if capture.isOpened() else (False, None)
+            if not ok:
+                raise ValueError(f"cannot read video {self.path} (not a video OpenCV can decode, or empty)")
+            self.fps = capture.get(cv2.CAP_PROP_FPS) or self.fps
+            self.count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) or None
+            capture.release()
+            first = frame[:, :, ::-1]
+        elif self.path.exists():
+            raise ValueError(
+                f"{self.path} is not an image folder or a video ({', '.join(VIDEO_SUFFIXES)}); "
+                "give an episode folder, a folder of images or a video file"
+            )
+        else:
+            raise FileNotFoundError(f"{self.path} does not exist")
+        self.size = (first.shape[1], first.shape[0])  # W x H
+
+    def _image(self, path: Path) -> np.ndarray:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise ValueError(f"cannot read image {path} (truncated or not an image)")
+        if (image.shape[1], image.shape[0]) != getattr(self, "size", (image.shape[1], image.shape[0])):
+            raise ValueError(
+                f"{path} is {image.shape[1]}x{image.shape[0]}, the first frame {self.size[0]}x{self.size[1]}"
+            )
+        return image[:, :, ::-1]
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        if self.files:
+            for path in self.files:
+                yield self._image(path)
+            return
+        capture = cv2.VideoCapture(str(self.path))
+        try:
+            while True:
+                ok, frame = capture.read()
+                if not ok:
+                    return
+                yield np.ascontiguousarray(frame[:, :, ::-1])
+        finally:
+            capture.release()
+
+
+# -- the restorers -------------------------------------------------------------------------
+def pad16(image: np.ndarray) -> np.ndarray:
+    """(H, W, C) padded at the bottom and right (reflected) to sides divisible by 16."""
+    h, w = image.shape[:2]
+    return cv2.copyMakeBorder(image, 0, -h % 16, 0, -w % 16, cv2.BORDER_REFLECT)
+
+
+def _batch(image: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(pad16(image).transpose(2, 0, 1)[None])
+
+
+class TorchRestorer:
+    """A run folder's restorer (best.pt, else last.pt) on torch."""
+
+    def __init__(self, run: str | Path, device: str = "cpu") -> None:
+        import torch  # noqa: PLC0415
+
+        from driveguard.checkpoint import load_restorer  # noqa: PLC0415
+
+        self.torch = torch
+        self.device = torch.device("cuda" if device == "auto" and torch.cuda.is_available() else
+                                   ("cpu" if device == "auto" else device))  # fmt: skip
+        self.name, self.model, self.attacks = load_restorer(Path(run), self.device)
+        self.temporal = self.model.temporal
+
+    def __call__(self, frame: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+        h, w = frame.shape[:2]
+        with self.torch.inference_mode():
+            x = self.torch.from_numpy(_batch(frame)).to(self.device)
+            p = self.torch.from_numpy(_batch(previous)).to(self.device) if self.temporal else None
+            out = self.model(x, p)[0].float().cpu().numpy()
+        return out.transpose(1, 2, 0)[:h, :w]
+
+
+class OnnxRestorer:
+    """An exported restorer on ONNX Runtime (no torch)."""
+
+    def __init__(self, path: str | Path) -> None:
+        try:
+            import onnxruntime as ort  # noqa: PLC0415
+        except ImportError as err:
+            raise ValueError(f"--onnx needs onnxruntime ({err}); pip install -e '.[onnx]'") from None
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"{path} does not exist; write one with `driveguard export`")
+        threads = int(os.environ.get("OMP_NUM_THREADS", "0")) or (os.cpu_count() or 1)
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        try:
+            self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime raises its own exception types
+            raise ValueError(f"{path} is not an ONNX model ONNX Runtime can load: {str(err)[:200]}") from None
+        meta = self.session.get_modelmeta().custom_metadata_map
+        inputs = [i.name for i in self.session.get_inputs()]
+        if META_MODEL not in meta or inputs not in (["frame"], ["frame", "previous"]):
+            raise ValueError(
+                f"{path} is not a DriveGuard restorer (no {META_MODEL} metadata or inputs {inputs}); "
+                "export one with `driveguard export --run RUN --out FILE.onnx`"
+            )
+        self.name, self.attacks = (
+            meta.get(META_NAME, meta[META_MODEL]),
+            meta.get(META_ATTACKS, DEFAULT_PROFILE),
+        )
+        self.temporal = inputs == ["frame", "previous"]
+
+    def __call__(self, frame: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+        h, w = frame.shape[:2]
+        feeds = {"frame": _batch(frame)}
+        if self.temporal:
+            feeds["previous"] = _batch(previous)
+        return self.session.run(None, feeds)[0][0].transpose(1, 2, 0)[:h, :w]
+
+
+# -- output --------------------------------------------------------------------------------
+class _Writer:
+    """PNGs into a folder, or an MP4 written to a temporary name and renamed when complete."""
+
+    def __init__(self, out: Path, fps: float) -> None:
+        self.out, self.fps, self.video, self.index = out, fps, None, 0
+        self.is_video = out.suffix.lower() == ".mp4"
+        if out.is_file() or (out.is_dir() and any(out.iterdir())):
+            raise FileExistsError(f"{out} already exists; choose another --out")
+        if self.is_video:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            self.tmp = out.with_name(f".{out.name}.partial.mp4")
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+
+    def write(self, rgb: np.ndarray) -> None:
+        bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+        if not self.is_video:
+            cv2.imwrite(str(self.out / f"{self.index:06d}.png"), bgr)
+        else:
+            if self.video is None:
+                size = (bgr.shape[1], bgr.shape[0])
+                self.video = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, size)
+                if not self.video.isOpened():
+                    raise RuntimeError(f"OpenCV cannot write MP4 to {self.out}")
+            self.video.write(bgr)
+        self.index += 1
+
+    def close(self, complete: bool) -> None:
+        if self.video is not None:
+            self.video.release()
+            if complete:
+                self.tmp.replace(self.out)
+            else:
+                self.tmp.unlink(missing_ok=True)
+
+
+def _u8(image: np.ndarray) -> np.ndarray:
+    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def restore(
+    input: str | Path,
+    out: str | Path,
+    *,
+    run: str | Path | None = None,
+    onnx: str | Path | None = None,
+    attack: int | None = None,
+    attacks: str | None = None,
+    side_by_side: bool = False,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: bool = True,
+) -> dict:
+    """Restore every frame of `input` into `out`; returns frames, frames/s and what was used."""
+    if (run is None) == (onnx is None):
+        raise ValueError("give exactly one of --run RUN and --onnx FILE")
+    frames = Frames(input)  # a bad input is refused before anything is written
+    restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
+    profile = attacks or restorer.attacks
+    stream_attack = None
+    rng = np.random.default_rng([seed, 1])
+    if attack is not None:
+        stream_attack = sample_attack(attack, np.random.default_rng([seed, 0]), profile)
+    writer = _Writer(Path(out), frames.fps)
+    previous = None
+    started, count, done = time.perf_counter(), 0, False
+    try:
+        for rgb in tqdm(frames, total=frames.count, desc="restore", unit="frame", disable=not progress):
+            clean = to_float(rgb)
+            seen = stream_attack.apply(clean, rng) if stream_attack is not None else clean
+            restored = restorer(seen, previous if previous is not None else seen)
+            previous = seen
+            panels = [seen, restored] + ([clean] if stream_attack is not None else [])
+            writer.write(_u8(np.concatenate(panels, axis=1) if side_by_side else restored))
+            count += 1
+        done = True
+    finally:
+        writer.close(done)
+    seconds = time.perf_counter() - started
+    return {
+        "frames": count,
+        "frames_per_s": round(count / max(seconds, 1e-9), 1),
+        "restorer": restorer.name,
+        "backend": "onnxruntime" if onnx is not None else "torch",
+        "attack": None if stream_attack is None else {"level": attack, "profile": profile},
+        "out": str(out),
+    }
+
+
+# -- export --------------------------------------------------------------------------------
+def export_model(model, path: str | Path, meta: dict[str, str]) -> None:
+    """Write `model` (an AE, SCAE or STAE) to `path` as ONNX with `meta` in its metadata."""
+    import onnx  # noqa: PLC0415
+    import torch  # noqa: PLC0415
+
+    x = torch.rand(1, 3, 128, 256)
+    names = ["frame", "previous"] if model.temporal else ["frame"]
+    axes = {n: {0: "batch", 2: "height", 3: "width"} for n in [*names, "restored"]}
+    with warnings.catch_warnings():
+        # forward()'s side check is traced as a constant, as the warning says; the graph
+        # takes any size all the same (`restore` pads frames to multiples of 16)
+        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+        torch.onnx.export(
+            model.eval(),
+            (x, x) if model.temporal else (x,),
+            str(path),
+            input_names=names,
+            output_names=["restored"],
+            dynamic_axes=axes,
+            opset_version=17,
+            dynamo=False,  # the TorchScript exporter: no onnxscript needed, dynamic sides kept
+        )
+    proto = onnx.load(str(path))
+    for key, value in {META_MODEL: type(model).__name__.lower(), **meta}.items():
+        proto.metadata_props.add(key=key, value=value)
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(path))
+
+
+def export(run: str | Path, out: str | Path) -> Path:
+    """Write the run's restorer as ONNX (dynamic batch, height and width) and check it."""
+    from driveguard.checkpoint import load_restorer  # noqa: PLC0415
+
+    out = Path(out)
+    if out.suffix.lower() != ".onnx":
+        raise ValueError(f"--out {out} should end in .onnx")
+    name, model, profile = load_restorer(Path(run), "cpu")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.partial")
+    try:
+        export_model(model, tmp, {META_NAME: name, META_ATTACKS: profile})
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out

@@ -1,0 +1,131 @@
+"""`driveguard restore` and `driveguard export`: streams in, PNGs or MP4 out, ONNX parity."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from driveguard.checkpoint import load_restorer
+from driveguard.cli import main
+from driveguard.restore import export, pad16
+from driveguard.train import TrainConfig, train
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """A tiny dataset and one briefly trained run of each model, each exported to ONNX."""
+    from test_train import _synthetic
+
+    root = tmp_path_factory.mktemp("restore")
+    data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]}, frames=8)
+    for name in ("ae", "scae", "stae"):
+        cfg = TrainConfig(
+            data=str(data), out=str(root / name), model=name, max_steps=2, batch_size=2, crop=(64, 32),
+            val_frames=1, device="cpu",
+        )  # fmt: skip
+        train(cfg, progress=False)
+        export(root / name, root / f"{name}.onnx")
+    return root, data
+
+
+@pytest.mark.parametrize("name", ["ae", "scae", "stae"])
+def test_onnx_gives_what_torch_gives_at_two_sizes(runs, name):
+    root, _ = runs
+    _, model, _ = load_restorer(root / name)
+    session = ort.InferenceSession(str(root / f"{name}.onnx"), providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(0)
+    for h, w in ((32, 64), (48, 96)):
+        for _ in range(5):  # 10 frames in all
+            x, p = (rng.random((1, 3, h, w), dtype=np.float32) for _ in range(2))
+            feeds = {"frame": x, "previous": p} if model.temporal else {"frame": x}
+            with torch.inference_mode():
+                expected = model(torch.from_numpy(x), torch.from_numpy(p) if model.temporal else None).numpy()
+            got = session.run(None, feeds)[0]
+            assert got.shape == (1, 3, h, w)
+            assert np.abs(got - expected).max() <= 1e-4
+
+
+def test_restore_writes_side_by_side_pngs_and_an_mp4_with_torch_and_onnx(runs, tmp_path, capsys):
+    root, data = runs
+    episode = data / "episodes" / "town03" / "ep000"
+    args = ["restore", "--input", str(episode), "--attack", "3", "--side-by-side", "-q"]
+    assert main([*args, "--run", str(root / "stae"), "--out", str(tmp_path / "torch")]) == 0
+    assert main([*args, "--onnx", str(root / "stae.onnx"), "--out", str(tmp_path / "onnx")]) == 0
+    assert '"backend": "onnxruntime"' in capsys.readouterr().out
+    torch_pngs = sorted((tmp_path / "torch").glob("*.png"))
+    assert len(torch_pngs) == 8
+    for path in torch_pngs:
+        a = cv2.imread(str(path)).astype(int)
+        b = cv2.imread(str(tmp_path / "onnx" / path.name)).astype(int)
+        assert a.shape == (32, 3 * 64, 3)  # attacked | restored | clean
+        assert np.abs(a - b).max() <= 1  # the two backends agree to a rounding
+    clean = cv2.imread(str(episode / "rgb" / "000004.png"))
+    assert np.array_equal(cv2.imread(str(tmp_path / "torch" / "000004.png"))[:, 128:], clean)
+    assert main([*args, "--run", str(root / "stae"), "--out", str(tmp_path / "l3.mp4")]) == 0
+    video = cv2.VideoCapture(str(tmp_path / "l3.mp4"))
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == 8 and int(video.get(cv2.CAP_PROP_FRAME_WIDTH)) == 192
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_a_frame_of_another_size_is_padded_and_cropped_back(runs, tmp_path):
+    root, _ = runs
+    (tmp_path / "in").mkdir()
+    rng = np.random.default_rng(1)
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / "in" / f"{i}.jpg"), rng.integers(0, 256, (40, 70, 3), dtype=np.uint8))
+    assert pad16(np.zeros((40, 70, 3), np.float32)).shape == (48, 80, 3)
+    assert main(["restore", "--input", str(tmp_path / "in"), "--out", str(tmp_path / "out"),
+                 "--run", str(root / "ae"), "-q"]) == 0  # fmt: skip
+    out = sorted((tmp_path / "out").glob("*.png"))
+    assert len(out) == 3 and all(cv2.imread(str(p)).shape == (40, 70, 3) for p in out)
+
+
+def test_the_onnx_path_never_imports_torch(runs, tmp_path):
+    root, data = runs
+    code = (
+        "import sys; from driveguard.cli import main; "
+        f"rc = main(['restore', '--input', {str(data / 'episodes' / 'town03' / 'ep000')!r}, "
+        f"'--out', {str(tmp_path / 'o')!r}, '--onnx', {str(root / 'ae.onnx')!r}, '-q']); "
+        "assert rc == 0 and 'torch' not in sys.modules, sorted(m for m in sys.modules if 'torch' in m)"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    assert len(list((tmp_path / "o").glob("*.png"))) == 8
+
+
+def test_bad_inputs_are_named_and_nothing_is_written(runs, tmp_path, capsys):
+    root, data = runs
+    (tmp_path / "broken.mp4").write_bytes(b"not a video at all")
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "notes.txt").write_text("hello")
+    other = tmp_path / "other.onnx"
+    torch.onnx.export(torch.nn.Conv2d(3, 3, 1), (torch.rand(1, 3, 16, 16),), str(other), dynamo=False)
+    episode = str(data / "episodes" / "town03" / "ep000")
+    cases = [
+        (["--input", str(tmp_path / "broken.mp4"), "--run", str(root / "ae")], "cannot read video"),
+        (["--input", str(tmp_path / "empty"), "--run", str(root / "ae")], "holds no images"),
+        (
+            ["--input", str(tmp_path / "notes.txt"), "--run", str(root / "ae")],
+            "is not an image folder or a video",
+        ),
+        (["--input", episode, "--onnx", str(other)], "is not a DriveGuard restorer"),
+        (["--input", episode], "give exactly one of --run RUN and --onnx FILE"),
+    ]
+    for args, message in cases:
+        assert main(["restore", *args, "--out", str(tmp_path / "out"), "-q"]) == 2, args
+        assert message in capsys.readouterr().err, args
+        assert not (tmp_path / "out").exists(), args
+    assert main(["export", "--run", str(root / "ae"), "--out", str(tmp_path / "m.txt")]) == 2
+    assert "should end in .onnx" in capsys.readouterr().err
+
+
+def test_bench_times_onnx_runtime_beside_torch():
+    from driveguard.bench import run_bench
+
+    rates = run_bench(64, 32, repeats=1)["frames_per_s"]
+    assert {"stae b1", "stae b1 ort"} <= set(rates) and rates["stae b1 ort"] > 0 and rates["stae b1"] > 0
