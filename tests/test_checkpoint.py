@@ -40,11 +40,17 @@ def _commands(data, bad_stae, bad_seg, good_stae, good_seg, out):
     """Every command that opens a checkpoint, each given one planted run."""
     ev = ["eval", "--data", str(data), "--frames", "1", "--out", str(out / "e")]
     resume = ["--data", str(data), "--crop", "64x32", "--resume", "-q", "--max-steps", "2"]
+    episode = str(data / "episodes" / "town03" / "ep000")
     return {
         "eval (restorer)": (bad_stae, [*ev, "--runs", str(bad_stae), "--seg", str(good_seg)]),
         "eval (segmentation)": (bad_seg, [*ev, "--runs", str(good_stae), "--seg", str(bad_seg)]),
         "train --resume": (bad_stae, ["train", "--out", str(bad_stae), *resume]),
         "train-seg --resume": (bad_seg, ["train-seg", "--out", str(bad_seg), *resume]),
+        "restore": (
+            bad_stae,
+            ["restore", "--run", str(bad_stae), "--input", episode, "--out", str(out / "r"), "-q"],
+        ),
+        "export": (bad_stae, ["export", "--run", str(bad_stae), "--out", str(out / "m.onnx")]),
     }
 
 
