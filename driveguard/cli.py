@@ -86,6 +86,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         device=args.device,
         attacks=args.attacks,
         cross_profile=args.cross_profile,
+        progress=not args.quiet,
     )
     print((Path(args.out) / "table.md").read_text(encoding="utf-8").split("\n## ")[0])
     return 0
@@ -227,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="allow restorers trained under another profile than --attacks (or than each other)",
     )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval)
     p = sub.add_parser(
         "calibrate", help="rank readings of the paper's attack table by how close its filter rows come"

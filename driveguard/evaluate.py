@@ -17,6 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from driveguard import checkpoint, plots
 from driveguard.data import RestorationFrames
@@ -83,6 +84,7 @@ def evaluate(
     device: str = "auto",
     attacks: str | None = None,
     cross_profile: bool = False,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Evaluate and write table.md, results.json, results.csv and grid.png into `out`.
 
@@ -110,7 +112,9 @@ def evaluate(
     shown = ["unguarded", "median", *[name for name, _ in restorers][-2:]]
     results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
     grid_rows = []
+    bar = tqdm(total=len(LEVELS) * frames, desc="eval", unit="frame", disable=not progress)
     for level in LEVELS:
+        bar.set_postfix(level=level)
         test = RestorationFrames(
             data, "test", temporal=True, level=level, seed=seed, limit=frames, attacks=profile
         )
@@ -133,10 +137,12 @@ def evaluate(
                 confusion[name].add(truth, predict(segnet, img, dev))
             if index == 0:
                 grid_rows.append(_grid_row(f"level {level}", clean, outputs, segnet, dev, shown))
+            bar.update(1)
         for name in methods:
             results[name][level] = {k: v / n for k, v in sums[name].items()}
             results[name][level]["pixel_accuracy"] = confusion[name].pixel_accuracy()
             results[name][level]["miou"] = confusion[name].mean_iou()
+    bar.close()
     grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed, profile))
     summary = {
         m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in METRICS} for m in methods
@@ -247,6 +253,19 @@ def _write_csv(path: Path, results: dict[str, dict[int, dict[str, float]]]) -> N
                 w.writerow([method, level, *(f"{m[k]:.6f}" for k in METRICS)])
 
 
+def label(method: str, report: dict[str, Any]) -> str:
+    """A method as the tables name it: a filter with its parameters, e.g. `median (ksize=5)`."""
+    params = report.get("filters", {}).get(method)
+    if not params:
+        return method
+    values = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
+    return f"{method} ({values})"
+
+
+def _psnr(value: float, mse: float) -> str:
+    return "∞" if mse == 0 else f"{value:.2f}"
+
+
 def _table(report: dict[str, Any]) -> str:
     lines = [
         "# Results on the test town",
@@ -255,7 +274,9 @@ def _table(report: dict[str, Any]) -> str:
         f"frames per level; segmentation by the model trained on clean frames "
         f"(clean mIoU {report['clean_miou']:.4f}).",
         "",
-        "The paper's own Table 2 figures (its CS & CL data, its models) stand beside ours for reference.",
+        "The paper's own Table 2 figures (its CS & CL data, its models) stand beside ours for reference. "
+        "Filters are named with the parameters chosen on the val town. PSNR ∞: the frame is unchanged "
+        "(the unguarded clean frame); results.json stores it as 100 dB.",
         "",
         "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU | mIoU drop from clean "
         "| paper MSE | paper PSNR | paper SSIM | paper pixel accuracy | paper IoU |",
@@ -270,8 +291,9 @@ def _table(report: dict[str, Any]) -> str:
             else "– | – | – | – | –"
         )
         lines.append(
-            f"| {m} | {s['mse']:.4f} | {s['psnr']:.2f} | {s['ssim']:.4f} | {s['pixel_accuracy']:.4f} | "
-            f"{s['miou']:.4f} | {100 * s['miou_drop_from_clean']:.1f}% | {theirs} |"
+            f"| {label(m, report)} | {s['mse']:.4f} | {s['psnr']:.2f} | {s['ssim']:.4f} | "
+            f"{s['pixel_accuracy']:.4f} | {s['miou']:.4f} | {100 * s['miou_drop_from_clean']:.1f}% | "
+            f"{theirs} |"
         )
     for level in LEVELS:
         lines += [
@@ -284,8 +306,8 @@ def _table(report: dict[str, Any]) -> str:
         for m in report["methods"]:
             r = report["per_level"][m][level]
             lines.append(
-                f"| {m} | {r['mse']:.4f} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['pixel_accuracy']:.4f} | "
-                f"{r['miou']:.4f} |"
+                f"| {label(m, report)} | {r['mse']:.4f} | {_psnr(r['psnr'], r['mse'])} | {r['ssim']:.4f} | "
+                f"{r['pixel_accuracy']:.4f} | {r['miou']:.4f} |"
             )
     return "\n".join(lines) + "\n"
 

@@ -162,10 +162,11 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         styles=tuple(args.style),
     )
     start = time.perf_counter()
-    bar = tqdm(desc="frames", unit="frame", disable=args.quiet, smoothing=0.05)
+    bars: list[tqdm] = []  # made once the plan is known, so no empty bar shows while towns build
 
     def plan(total: int, todo: int) -> None:
-        bar.reset(total=todo)
+        if todo:
+            bars.append(tqdm(total=todo, desc="frames", unit="frame", disable=args.quiet, smoothing=0.05))
         if not args.quiet and todo < total:
             tqdm.write(
                 f"{(total - todo) // config.frames_per_episode} complete episode(s) kept; "
@@ -180,11 +181,12 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             backend=args.backend,
             address=args.address,
             overwrite=args.overwrite,
-            on_frames=bar.update,
+            on_frames=lambda n: bars[-1].update(n),
             on_plan=plan,
         )
     finally:
-        bar.close()
+        for bar in bars:
+            bar.close()
     elapsed = time.perf_counter() - start
     if not args.quiet:
         frames = info.totals["frames"]

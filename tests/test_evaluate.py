@@ -61,7 +61,10 @@ def test_eval_writes_the_table_json_csv_and_grid(runs):
     assert json.loads((root / "results" / "results.json").read_text())["frames_per_level"] == 2
     assert (root / "results" / "results.csv").read_text().count("\n") == 1 + 6 * 5
     # the paper's figures stand beside ours where the paper has the method
-    row = next(line for line in table.splitlines() if line.startswith("| median |"))
+    # filters are named with their parameters; an unchanged frame's PSNR is shown as infinite
+    row = next(line for line in table.splitlines() if line.startswith("| median (ksize="))
+    level0 = table[table.index("## Level 0") :]
+    assert "| unguarded | 0.0000 | ∞ | 1.0000 |" in level0
     assert "0.5279" in row and "| unguarded |" in table and "– | – |" in table
     import cv2
 
@@ -187,3 +190,23 @@ def test_restorers_of_two_profiles_are_not_mixed_silently():
     assert choose_profile(["a", "b"], ["paper", "strong"], "strong", True) == "strong"
     with pytest.raises(ValueError, match="unknown attack profile 'mild'"):
         choose_profile(["a"], ["paper"], "mild", False)
+
+
+def test_a_tiny_end_to_end_run_twice_gives_the_same_results_json(tmp_path):
+    from test_train import _synthetic
+
+    outputs = []
+    for attempt in ("a", "b"):
+        root = tmp_path / attempt
+        data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
+        common = dict(data=str(data), batch_size=2, crop=(64, 32), device="cpu")
+        train(
+            TrainConfig(out=str(root / "stae"), model="stae", max_steps=3, val_frames=1, **common),
+            progress=False,
+        )
+        train_seg(SegConfig(out=str(root / "seg"), max_steps=5, val_frames=2, **common), progress=False)
+        evaluate(
+            str(data), [str(root / "stae")], str(root / "seg"), str(root / "results"), frames=2, device="cpu"
+        )
+        outputs.append((root / "results" / "results.json").read_bytes())
+    assert outputs[0] == outputs[1]
