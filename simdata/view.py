@@ -122,7 +122,7 @@ def _timeline_svg(frames: list[dict[str, Any]], width: int = 260, height: int = 
     series = {
         "cloudiness": ("#888", 0, 100),
         "precipitation": ("#2a6ad8", 0, 100),
-        "fog_density": ("#999c", 0, 100),
+        "fog_density": ("#9b59b6", 0, 100),
         "sun_altitude_angle": ("#e0a010", -90, 90),
     }
     n = max(len(frames) - 1, 1)
@@ -158,7 +158,7 @@ def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -
         )
         + "</p>",
         "<p class='legend'>weather lines: <span style='background:#888'></span>cloudiness"
-        "<span style='background:#2a6ad8'></span>rain<span style='background:#999'></span>fog"
+        "<span style='background:#2a6ad8'></span>rain<span style='background:#9b59b6'></span>fog"
         "<span style='background:#e0a010'></span>sun altitude</p>",
     ]
     if report.problems:
