@@ -312,3 +312,8 @@ def degrade_pair(
 def to_float(image: np.ndarray) -> np.ndarray:
     """(H, W, 3) uint8 -> float32 in [0, 1]."""
     return image.astype(np.float32) / np.float32(255.0)
+
+
+def to_uint8(image: np.ndarray) -> np.ndarray:
+    """Float in [0, 1] (clipped) -> uint8, rounded: to_float's inverse."""
+    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)

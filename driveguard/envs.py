@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float
+from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float, to_uint8
 
 
 def _rgb_space(env: gym.Env, key: str | None) -> spaces.Box:
@@ -35,10 +35,6 @@ def _rgb_space(env: gym.Env, key: str | None) -> spaces.Box:
             and space.shape[2] == 3):  # fmt: skip
         raise ValueError(f"the observation to guard must be an (H, W, 3) uint8 image, got {space}")
     return space
-
-
-def _u8(image: np.ndarray) -> np.ndarray:
-    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
 class _RGBWrapper(gym.ObservationWrapper):
@@ -85,7 +81,7 @@ class AttackObservation(_RGBWrapper, gym.utils.RecordConstructorArgs):
 
     def transform(self, rgb: np.ndarray) -> np.ndarray:
         self.clean = rgb
-        return _u8(self._attack.apply(to_float(rgb), self._rng))
+        return to_uint8(self._attack.apply(to_float(rgb), self._rng))
 
 
 class GuardObservation(_RGBWrapper, gym.utils.RecordConstructorArgs):
@@ -94,23 +90,19 @@ class GuardObservation(_RGBWrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self, env: gym.Env, *, run=None, onnx=None, key: str | None = None, device: str = "cpu"
     ) -> None:
-        from driveguard.restore import OnnxRestorer, TorchRestorer  # noqa: PLC0415
+        from driveguard.restore import OnnxRestorer, Stream, TorchRestorer  # noqa: PLC0415
 
         if (run is None) == (onnx is None):
             raise ValueError("give exactly one of run= and onnx=")
         gym.utils.RecordConstructorArgs.__init__(self, run=run, onnx=onnx, key=key, device=device)
         super().__init__(env, key)
-        self.restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
-        self._previous: np.ndarray | None = None
+        self.stream = Stream(OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device))
         self.seen: np.ndarray | None = None  # the last observation it was given, before restoring
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        self._previous = None  # a new episode has no previous frame
+        self.stream.reset()  # a new episode has no previous frame
         return super().reset(seed=seed, options=options)
 
     def transform(self, rgb: np.ndarray) -> np.ndarray:
         self.seen = rgb
-        seen = to_float(rgb)
-        restored = self.restorer(seen, self._previous if self._previous is not None else seen)
-        self._previous = seen
-        return _u8(restored)
+        return to_uint8(self.stream(to_float(rgb)))

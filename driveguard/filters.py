@@ -8,13 +8,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-
-def _u8(image: np.ndarray) -> np.ndarray:
-    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-
-
-def _f32(image: np.ndarray) -> np.ndarray:
-    return image.astype(np.float32) / np.float32(255.0)
+from driveguard.degrade import to_float, to_uint8
 
 
 @dataclass(frozen=True)
@@ -22,7 +16,7 @@ class Median:
     ksize: int = 3
 
     def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
-        return _f32(cv2.medianBlur(_u8(image), self.ksize))
+        return to_float(cv2.medianBlur(to_uint8(image), self.ksize))
 
 
 @dataclass(frozen=True)
@@ -32,7 +26,8 @@ class Bilateral:
     sigma_space: float = 75.0
 
     def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
-        return _f32(cv2.bilateralFilter(_u8(image), self.diameter, self.sigma_color, self.sigma_space))
+        image = to_uint8(image)
+        return to_float(cv2.bilateralFilter(image, self.diameter, self.sigma_color, self.sigma_space))
 
 
 @dataclass(frozen=True)
@@ -42,8 +37,8 @@ class NLM:
     search: int = 21
 
     def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
-        return _f32(
-            cv2.fastNlMeansDenoisingColored(_u8(image), None, self.h, self.h, self.template, self.search)
+        return to_float(
+            cv2.fastNlMeansDenoisingColored(to_uint8(image), None, self.h, self.h, self.template, self.search)
         )
 
 
@@ -62,12 +57,12 @@ class MultiFrameNLM:
     def __call__(self, image: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
         if previous is None:
             raise ValueError("multi-frame NLM needs the previous frame")
-        prev = _u8(previous)
-        frames = [prev, _u8(image), prev]
+        prev = to_uint8(previous)
+        frames = [prev, to_uint8(image), prev]
         out = cv2.fastNlMeansDenoisingColoredMulti(
             frames, 1, 3, None, self.h, self.h, self.template, self.search
         )
-        return _f32(out)
+        return to_float(out)
 
 
 FILTERS = {"median": Median, "bilateral": Bilateral, "nlm": NLM, "nlm-multi": MultiFrameNLM}

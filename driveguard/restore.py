@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float
+from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float, to_uint8
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -48,7 +48,7 @@ class Frames:
                     "a folder of images or a video file"
                 )
             self.count = len(self.files)
-            first = self._image(self.files[0])
+            first = _image(self.files[0])
         elif self.path.is_file() and self.path.suffix.lower() in VIDEO_SUFFIXES:
             capture = cv2.VideoCapture(str(self.path))
             ok, frame = capture.read() if capture.isOpened() else (False, None)
@@ -67,20 +67,16 @@ class Frames:
             raise FileNotFoundError(f"{self.path} does not exist")
         self.size = (first.shape[1], first.shape[0])  # W x H
 
-    def _image(self, path: Path) -> np.ndarray:
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if image is None:
-            raise ValueError(f"cannot read image {path} (truncated or not an image)")
-        if (image.shape[1], image.shape[0]) != getattr(self, "size", (image.shape[1], image.shape[0])):
-            raise ValueError(
-                f"{path} is {image.shape[1]}x{image.shape[0]}, the first frame {self.size[0]}x{self.size[1]}"
-            )
-        return image[:, :, ::-1]
-
     def __iter__(self) -> Iterator[np.ndarray]:
         if self.files:
             for path in self.files:
-                yield self._image(path)
+                image = _image(path)
+                if (image.shape[1], image.shape[0]) != self.size:
+                    raise ValueError(
+                        f"{path} is {image.shape[1]}x{image.shape[0]}, the first frame "
+                        f"{self.size[0]}x{self.size[1]}"
+                    )
+                yield image
             return
         capture = cv2.VideoCapture(str(self.path))
         try:
@@ -91,6 +87,13 @@ class Frames:
                 yield np.ascontiguousarray(frame[:, :, ::-1])
         finally:
             capture.release()
+
+
+def _image(path: Path) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ValueError(f"cannot read image {path} (truncated or not an image)")
+    return image[:, :, ::-1]
 
 
 # -- the restorers -------------------------------------------------------------------------
@@ -111,10 +114,10 @@ class TorchRestorer:
         import torch  # noqa: PLC0415
 
         from driveguard.checkpoint import load_restorer  # noqa: PLC0415
+        from driveguard.train import pick_device  # noqa: PLC0415
 
         self.torch = torch
-        self.device = torch.device("cuda" if device == "auto" and torch.cuda.is_available() else
-                                   ("cpu" if device == "auto" else device))  # fmt: skip
+        self.device = pick_device(device)
         self.name, self.model, self.attacks = load_restorer(Path(run), self.device)
         self.temporal = self.model.temporal
 
@@ -203,8 +206,20 @@ class _Writer:
                 self.tmp.unlink(missing_ok=True)
 
 
-def _u8(image: np.ndarray) -> np.ndarray:
-    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+class Stream:
+    """A restorer fed frames in order: it carries the previous (seen) frame for STAE, and the
+    first frame of a stream stands in for its own previous one."""
+
+    def __init__(self, restorer) -> None:
+        self.restorer, self.previous = restorer, None
+
+    def reset(self) -> None:
+        self.previous = None
+
+    def __call__(self, seen: np.ndarray) -> np.ndarray:
+        restored = self.restorer(seen, self.previous if self.previous is not None else seen)
+        self.previous = seen
+        return restored
 
 
 def restore(
@@ -231,16 +246,15 @@ def restore(
     if attack is not None:
         stream_attack = sample_attack(attack, np.random.default_rng([seed, 0]), profile)
     writer = _Writer(Path(out), frames.fps)
-    previous = None
+    stream = Stream(restorer)
     started, count, done = time.perf_counter(), 0, False
     try:
         for rgb in tqdm(frames, total=frames.count, desc="restore", unit="frame", disable=not progress):
             clean = to_float(rgb)
             seen = stream_attack.apply(clean, rng) if stream_attack is not None else clean
-            restored = restorer(seen, previous if previous is not None else seen)
-            previous = seen
+            restored = stream(seen)
             panels = [seen, restored] + ([clean] if stream_attack is not None else [])
-            writer.write(_u8(np.concatenate(panels, axis=1) if side_by_side else restored))
+            writer.write(to_uint8(np.concatenate(panels, axis=1) if side_by_side else restored))
             count += 1
         done = True
     finally:

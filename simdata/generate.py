@@ -191,6 +191,7 @@ def _world(town_dir: str):
 # A test hook: the process that records frame N stops itself there (SIGSTOP), so that a test
 # can kill a run at a known point instead of racing it.
 HOLD_ENV = "SIMDATA_TEST_HOLD_AFTER_FRAMES"
+_frames_here = [0]  # frames recorded by this process, for the hold hook
 _PROGRESS = None  # a worker's queue to the parent's progress bar (set by _init_worker)
 
 
@@ -236,9 +237,6 @@ def record_task(town_dir: str, out_dir: str, config: dict[str, Any], split: str,
         town_dir, out_dir, RecordConfig(**config), split=split, on_frame=on_frame, world=_world(town_dir)
     )
     return out_dir
-
-
-_frames_here = [0]  # frames recorded by this process (for the hold hook)
 
 
 def _run_local(jobs: list[tuple], workers: int, on_frames: Callable[[int], None]) -> None:

@@ -21,16 +21,10 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
     """A tiny dataset, a restorer run and a segmentation run, made once."""
-    from test_train import _synthetic
-
-    from driveguard.segment import SegConfig, train_seg
-    from driveguard.train import TrainConfig, train
+    from test_train import _tiny_runs
 
     root = tmp_path_factory.mktemp("bad")
-    data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
-    common = dict(data=str(data), max_steps=1, batch_size=2, crop=(64, 32), device="cpu")
-    train(TrainConfig(out=str(root / "stae"), model="stae", val_frames=1, **common), progress=False)
-    train_seg(SegConfig(out=str(root / "seg"), val_frames=1, **common), progress=False)
+    _tiny_runs(root)
     return root
 
 

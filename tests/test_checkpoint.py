@@ -10,8 +10,7 @@ import torch
 
 from driveguard import checkpoint
 from driveguard.cli import main
-from driveguard.segment import SegConfig, train_seg
-from driveguard.train import LAST, TrainConfig, train
+from driveguard.train import LAST
 
 
 class _Planted:
@@ -26,14 +25,10 @@ class _Planted:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    from test_train import _synthetic
+    from test_train import _tiny_runs
 
     root = tmp_path_factory.mktemp("ckpt")
-    data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
-    common = dict(data=str(data), max_steps=1, batch_size=2, crop=(64, 32), device="cpu")
-    train(TrainConfig(out=str(root / "stae"), model="stae", val_frames=1, **common), progress=False)
-    train_seg(SegConfig(out=str(root / "seg"), val_frames=1, **common), progress=False)
-    return root, data
+    return root, _tiny_runs(root)
 
 
 def _commands(data, bad_stae, bad_seg, good_stae, good_seg, out):

@@ -78,7 +78,7 @@ def test_reset_clears_the_previous_frame_and_attacks_are_seeded(restorer):
     guarded = GuardObservation(_Gradients(), run=restorer)
     first, _ = guarded.reset(seed=0)
     guarded.step(0)
-    assert guarded._previous is not None
+    assert guarded.stream.previous is not None
     again, _ = guarded.reset(seed=0)
     assert np.array_equal(first["rgb"], again["rgb"])  # nothing carried over from the last episode
 

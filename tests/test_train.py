@@ -56,6 +56,18 @@ def _synthetic(root: Path, splits: dict[str, list[str]], frames: int = 6) -> Pat
     return root
 
 
+def _tiny_runs(root: Path) -> Path:
+    """The tiny dataset in root/ds, an STAE run in root/stae and a segmentation run in
+    root/seg, each one step long: what tests need to open checkpoints. Returns the dataset."""
+    from driveguard.segment import SegConfig, train_seg
+
+    data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
+    common = dict(data=str(data), max_steps=1, batch_size=2, crop=(64, 32), device="cpu")
+    train(TrainConfig(out=str(root / "stae"), model="stae", val_frames=1, **common), progress=False)
+    train_seg(SegConfig(out=str(root / "seg"), val_frames=1, **common), progress=False)
+    return data
+
+
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     return _synthetic(
