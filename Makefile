@@ -25,12 +25,12 @@ SEG_ARGS ?=
 PAPER_EPOCHS ?= 10
 
 .DEFAULT_GOAL := help
-.PHONY: help setup system-deps towns dataset train eval paper view bench test test-all lint clean distclean
+.PHONY: help setup system-deps browser-deps towns dataset train eval paper view bench test test-all lint clean distclean
 
 help:
 	@echo "make dataset TOWNS=5   build the CL dataset into $(DATA): towns, episodes, splits; then check it"
 	@echo "                       (STYLES=\"... motorway roundabout\" adds highway-env scenes)"
-	@echo "make view              an MP4 per town and an HTML page: $(DATA)/view/index.html"
+	@echo "make view              an H.264 MP4 per episode and an HTML page: $(DATA)/view/index.html"
 	@echo "make towns TOWNS=5     build only the SUMO towns into $(DATA)/towns"
 	@echo "make test              run the test suite (sets itself up)"
 	@echo "make test-all          the test suite including slow tests"
@@ -110,11 +110,16 @@ eval: setup
 test: setup
 	$(BIN)/python -m pytest
 
-test-all: setup
+# The slow tests too; the browser test needs Playwright (the [browser] extra) and Chromium.
+test-all: setup browser-deps
 	$(BIN)/python -m pytest -m ""
 
+browser-deps: setup
+	$(BIN)/python -m pip install --quiet -e '.[dev,browser]'
+	@bash tools/system-deps.sh browser
+
 lint: setup
-	$(BIN)/ruff check simdata driveguard towns tests
+	$(BIN)/ruff check simdata driveguard towns tests tools
 
 clean:
 	rm -rf .pytest_cache .ruff_cache build *.egg-info

@@ -106,7 +106,8 @@ def calibrate(data: str, profiles: list[Profile] | None = None, *, frames: int =
 
     profiles = candidates() if profiles is None else profiles
     rows = [
-        filter_scores(data, p, frames=frames) for p in tqdm(profiles, disable=not progress, unit="profile")
+        filter_scores(data, p, frames=frames)
+        for p in tqdm(profiles, disable=None if progress else True, unit="profile")
     ]
     return sorted(rows, key=lambda r: r["distance"]["levels 1-4"])
 

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from simdata import __version__
-from simdata.cli import positive_int, size_arg
+from simdata.cli import positive_int, size_arg, with_defaults_shown
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -160,14 +160,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"driveguard {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("train", help="train AE, SCAE or STAE on a simdata dataset")
-    p.add_argument("--data", required=True, metavar="DIR")
-    p.add_argument("--out", required=True, metavar="RUN_DIR")
+    p.add_argument("--data", required=True, metavar="DIR", help="a dataset made by `simdata generate`")
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="folder for checkpoints and the log")
     p.add_argument("--model", default="stae", help="ae, scae or stae (default stae)")
     p.add_argument("--loss", default="ssim-mse", help="mse, ssim or ssim-mse (default ssim-mse)")
     p.add_argument("--epochs", type=positive_int, default=24, help="default 24; the paper trained 200")
     p.add_argument("--max-steps", type=int, default=0, metavar="N", help="stop after N steps (0: all epochs)")
-    p.add_argument("--batch-size", type=positive_int, default=8)
-    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH")
+    p.add_argument("--batch-size", type=positive_int, default=8, help="samples per step")
+    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH", help="training crop size")
     p.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the schedule's)")
     p.add_argument(
         "--schedule",
@@ -176,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--warmup", type=float, default=0.05, help="share of steps warming up (default 0.05)")
     p.add_argument("--attacks", default="paper", help="attack profile: paper (default) or strong")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of weights, crops and attacks")
     p.add_argument("--val-frames", type=positive_int, default=24, metavar="N", help="val frames per level")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     p.add_argument(
@@ -194,31 +194,36 @@ def build_parser() -> argparse.ArgumentParser:
         "--cityscapes", metavar="DIR", help="also train on a Cityscapes folder (leftImg8bit[_sequence])"
     )
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
     p = sub.add_parser("train-seg", help="train the segmentation model on clean train frames")
-    p.add_argument("--data", required=True, metavar="DIR")
-    p.add_argument("--out", required=True, metavar="RUN_DIR")
-    p.add_argument("--epochs", type=positive_int, default=12)
-    p.add_argument("--max-steps", type=int, default=0, metavar="N")
-    p.add_argument("--batch-size", type=positive_int, default=8)
-    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH")
+    p.add_argument("--data", required=True, metavar="DIR", help="a dataset made by `simdata generate`")
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="folder for checkpoints and the log")
+    p.add_argument("--epochs", type=positive_int, default=12, help="passes over the train frames")
+    p.add_argument("--max-steps", type=int, default=0, metavar="N", help="stop after N steps (0: all epochs)")
+    p.add_argument("--batch-size", type=positive_int, default=8, help="crops per step")
+    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH", help="training crop size")
     p.add_argument("--lr", type=float, default=3e-3, help="peak of the warm-up + cosine schedule")
     p.add_argument(
         "--balance", type=float, default=0.5, help="class weights (pixel share)^-BALANCE; 0: unweighted"
     )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="auto")
-    p.add_argument("--resume", action="store_true")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("--seed", type=int, default=0, help="seed of weights and crops")
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_seg)
     p = sub.add_parser("eval", help="every method on the test town at levels 0-4: table.md, JSON, CSV, grid")
-    p.add_argument("--data", required=True, metavar="DIR")
+    p.add_argument("--data", required=True, metavar="DIR", help="a dataset made by `simdata generate`")
     p.add_argument("--runs", nargs="*", default=[], metavar="RUN_DIR", help="trained restorers to compare")
     p.add_argument("--seg", required=True, metavar="SEG_RUN", help="a `driveguard train-seg` run")
-    p.add_argument("--out", required=True, metavar="RESULTS_DIR")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="RESULTS_DIR",
+        help="folder for table.md, results.json, .csv and grid.png",
+    )
     p.add_argument("--frames", type=positive_int, default=40, help="test frames per level (default 40)")
-    p.add_argument("--device", default="auto")
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     p.add_argument(
         "--attacks",
         help="attack profile, paper or strong (default: the one the restorers were trained under)",
@@ -233,11 +238,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "calibrate", help="rank readings of the paper's attack table by how close its filter rows come"
     )
-    p.add_argument("--data", required=True, metavar="DIR")
+    p.add_argument(
+        "--data", required=True, metavar="DIR", help="a dataset made by `simdata generate` (its val town)"
+    )
     p.add_argument("--frames", type=positive_int, default=16, help="val frames per level (default 16)")
     p.add_argument("--top", type=positive_int, default=10, help="rows to print per ranking (default 10)")
     p.add_argument("--out", metavar="FILE.json", help="also write every candidate's scores here")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_calibrate)
     p = sub.add_parser("restore", help="restore an episode, a folder of images or a video: PNGs or an MP4")
     p.add_argument(
@@ -251,19 +258,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--attacks", help="attack profile for --attack (default: the restorer's)")
     p.add_argument("--side-by-side", action="store_true", help="write attacked | restored | clean")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("--seed", type=int, default=0, help="seed of --attack")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or auto (torch only)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_restore)
     p = sub.add_parser("export", help="a restorer as ONNX (dynamic height and width), checked")
-    p.add_argument("--run", required=True, metavar="RUN_DIR")
-    p.add_argument("--out", required=True, metavar="FILE.onnx")
+    p.add_argument("--run", required=True, metavar="RUN_DIR", help="a `driveguard train` run")
+    p.add_argument("--out", required=True, metavar="FILE.onnx", help="the ONNX file to write")
     p.set_defaults(func=_cmd_export)
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")
-    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="frame size")
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("bench", help="restoration frames/s for every model and the filters")
-    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="frame size")
     p.add_argument(
         "--train", action="store_true", help="training images/s instead (STAE, 256x128 crops, batch 8)"
     )
@@ -271,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=positive_int, default=30, help="timed steps per run (with --train)")
     p.add_argument("--repeats", type=positive_int, default=3, help="runs per setup (with --train)")
     p.set_defaults(func=_cmd_bench)
-    return parser
+    return with_defaults_shown(parser)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -112,7 +112,7 @@ def evaluate(
     shown = ["unguarded", "median", *[name for name, _ in restorers][-2:]]
     results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
     grid_rows = []
-    bar = tqdm(total=len(LEVELS) * frames, desc="eval", unit="frame", disable=not progress)
+    bar = tqdm(total=len(LEVELS) * frames, desc="eval", unit="frame", disable=None if progress else True)
     for level in LEVELS:
         bar.set_postfix(level=level)
         test = RestorationFrames(

@@ -24,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float, to_uint8
+from simdata.video import VideoWriter
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -171,39 +172,28 @@ class OnnxRestorer:
 
 # -- output --------------------------------------------------------------------------------
 class _Writer:
-    """PNGs into a folder, or an MP4 written to a temporary name and renamed when complete."""
+    """PNGs into a folder, or an H.264 MP4 (simdata.video) that appears only when complete."""
 
     def __init__(self, out: Path, fps: float) -> None:
-        self.out, self.fps, self.video, self.index = out, fps, None, 0
-        self.is_video = out.suffix.lower() == ".mp4"
+        self.out, self.index = out, 0
         if out.is_file() or (out.is_dir() and any(out.iterdir())):
             raise FileExistsError(f"{out} already exists; choose another --out")
-        if self.is_video:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            self.tmp = out.with_name(f".{out.name}.partial.mp4")
+        if out.suffix.lower() == ".mp4":
+            self.video = VideoWriter(out, fps)
         else:
+            self.video = None
             out.mkdir(parents=True, exist_ok=True)
 
     def write(self, rgb: np.ndarray) -> None:
-        bgr = np.ascontiguousarray(rgb[:, :, ::-1])
-        if not self.is_video:
-            cv2.imwrite(str(self.out / f"{self.index:06d}.png"), bgr)
+        if self.video is not None:
+            self.video.write(rgb)
         else:
-            if self.video is None:
-                size = (bgr.shape[1], bgr.shape[0])
-                self.video = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, size)
-                if not self.video.isOpened():
-                    raise RuntimeError(f"OpenCV cannot write MP4 to {self.out}")
-            self.video.write(bgr)
+            cv2.imwrite(str(self.out / f"{self.index:06d}.png"), np.ascontiguousarray(rgb[:, :, ::-1]))
         self.index += 1
 
     def close(self, complete: bool) -> None:
         if self.video is not None:
-            self.video.release()
-            if complete:
-                self.tmp.replace(self.out)
-            else:
-                self.tmp.unlink(missing_ok=True)
+            self.video.close(complete=complete and self.index > 0)
 
 
 class Stream:
@@ -249,7 +239,9 @@ def restore(
     stream = Stream(restorer)
     started, count, done = time.perf_counter(), 0, False
     try:
-        for rgb in tqdm(frames, total=frames.count, desc="restore", unit="frame", disable=not progress):
+        for rgb in tqdm(
+            frames, total=frames.count, desc="restore", unit="frame", disable=None if progress else True
+        ):
             clean = to_float(rgb)
             seen = stream_attack.apply(clean, rng) if stream_attack is not None else clean
             restored = stream(seen)

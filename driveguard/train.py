@@ -376,7 +376,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             initial=step,
             desc=f"{cfg.model}/{cfg.loss}",
             unit="step",
-            disable=not progress or rank != 0,
+            disable=None if progress and rank == 0 else True,
         )
         model.train()
         started, images, validating = time.perf_counter(), 0, 0.0  # images/s leaves validation out

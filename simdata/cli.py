@@ -20,6 +20,31 @@ from simdata.sumo import SumoError
 log = logging.getLogger("simdata")
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, with each flag's default after its help unless the help states it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if not action.option_strings or default is None or default is False or default == []:
+            return text
+        if default is argparse.SUPPRESS or "default" in text:
+            return text
+        if isinstance(default, tuple):
+            default = "x".join(map(str, default))  # a WxH size
+        return f"{text} (default: {str(default).replace('%', '%%')})"
+
+
+def with_defaults_shown(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """`parser` and each of its sub-commands formatted by HelpFormatter."""
+    parser.formatter_class = HelpFormatter
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                with_defaults_shown(sub)
+    return parser
+
+
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1, with an error that names the value."""
     try:
@@ -65,7 +90,7 @@ def _cmd_towns(args: argparse.Namespace) -> int:
     )
     start = time.perf_counter()
     built_count = 0
-    with tqdm(total=len(specs), desc="towns", unit="town", disable=args.quiet) as bar:
+    with tqdm(total=len(specs), desc="towns", unit="town", disable=True if args.quiet else None) as bar:
 
         def done(info: dict, built: bool) -> None:
             nonlocal built_count
@@ -139,7 +164,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
             "to replace it once the new episode is complete"
         )
     world = load_world(Path(args.town))
-    with tqdm(total=config.frames, desc="frames", unit="frame", disable=args.quiet) as bar:
+    with tqdm(total=config.frames, desc="frames", unit="frame", disable=True if args.quiet else None) as bar:
         path = record_episode(args.town, out, config, world=world, on_frame=lambda _i: bar.update(1))
     if not args.quiet:
         print(f"wrote {config.frames} frames to {path}")
@@ -166,7 +191,15 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
     def plan(total: int, todo: int) -> None:
         if todo:
-            bars.append(tqdm(total=todo, desc="frames", unit="frame", disable=args.quiet, smoothing=0.05))
+            bars.append(
+                tqdm(
+                    total=todo,
+                    desc="frames",
+                    unit="frame",
+                    disable=True if args.quiet else None,
+                    smoothing=0.05,
+                )
+            )
         if not args.quiet and todo < total:
             tqdm.write(
                 f"{(total - todo) // config.frames_per_episode} complete episode(s) kept; "
@@ -202,18 +235,37 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 def _cmd_check(args: argparse.Namespace) -> int:
     from simdata.check import check_dataset, format_report  # noqa: PLC0415
 
-    with tqdm(desc="episodes", unit="episode", disable=args.quiet) as bar:
+    with tqdm(desc="episodes", unit="episode", disable=True if args.quiet else None) as bar:
         report = check_dataset(args.dir, on_episode=lambda: bar.update(1))
     print(format_report(report))
     return 0 if report.ok else 1
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
+    if args.rerun:
+        from simdata.rrd import write_recording  # noqa: PLC0415
+
+        name = args.episode.replace("/", "_") if args.episode else "dataset"
+        out = Path(args.out) if args.out else Path(args.dir) / "view" / f"{name}.rrd"
+        logged = write_recording(args.dir, out, episode=args.episode)
+        print(
+            f"{sum(logged.values())} frames of {len(logged)} episode(s) -> {out} (open it with: rerun {out})"
+        )
+        return 0
     from simdata.view import view  # noqa: PLC0415
 
     written = view(args.dir, episode=args.episode, out=args.out)
     for key, path in written.items():
         print(f"{key}: {path}")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from simdata.export import export  # noqa: PLC0415
+
+    counts = export(args.dir, args.out, args.format)
+    frames = ", ".join(f"{split} {n}" for split, n in counts.items())
+    print(f"{args.format}: {frames} frames -> {args.out}")
     return 0
 
 
@@ -331,7 +383,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PRESET|dynamic",
         help="a preset such as ClearNoon or HardRainNight, or dynamic (default)",
     )
-    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S")
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, metavar="S", help="traffic, ego route and weather seed"
+    )
     p.add_argument(
         "--warmup-s", type=float, default=120.0, help="traffic seconds before frame 0 (default 120)"
     )
@@ -343,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
         "pass on a CPU), none. Labels, depth and instances are exact whichever",
     )
     p.add_argument("--overwrite", action="store_true", help="replace an existing episode folder")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_record)
 
     p = sub.add_parser(
@@ -352,38 +406,54 @@ def build_parser() -> argparse.ArgumentParser:
         description="Render the same traffic and ego pose under each weather preset, "
         "one PNG per preset (labels and depth are identical across them).",
     )
-    p.add_argument("--town", required=True, metavar="TOWN_DIR")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
-    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S")
+    p.add_argument("--town", required=True, metavar="TOWN_DIR", help="a folder built by `simdata towns`")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for one PNG per preset")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="of each view")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="traffic and ego pose seed")
     p.add_argument("--preset", action="append", metavar="NAME", help="only these presets (repeatable)")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_gallery)
 
     p = sub.add_parser(
         "actors",
         help="each vehicle type and people standing and mid-stride, RGB over labels, in one PNG",
     )
-    p.add_argument("--town", required=True, metavar="TOWN_DIR")
-    p.add_argument("--out", required=True, metavar="FILE.png")
+    p.add_argument("--town", required=True, metavar="TOWN_DIR", help="a folder built by `simdata towns`")
+    p.add_argument("--out", required=True, metavar="FILE.png", help="the PNG to write")
     p.add_argument("--size", type=size_arg, default=(256, 160), metavar="WxH", help="of each view")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_actors)
 
     p = sub.add_parser(
         "generate",
         help="a whole dataset: towns, episodes, town-wise splits",
-        description="Build towns and record episodes into DIR (dataset format v1). "
+        description="Build towns and record episodes into DIR (dataset format v2). "
         "Reruns skip complete episodes; the last town is test, the one "
         "before it val, the rest train.",
     )
-    p.add_argument("--towns", type=positive_int, required=True, metavar="N")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--episodes-per-town", type=positive_int, default=5, metavar="E")
-    p.add_argument("--frames-per-episode", type=positive_int, default=96, metavar="F")
-    p.add_argument("--fps", type=positive_float, default=10.0)
-    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
-    p.add_argument("--seed", type=non_negative_int, default=0, metavar="S")
+    p.add_argument(
+        "--towns",
+        type=positive_int,
+        required=True,
+        metavar="N",
+        help="towns to build; the last is test, the one before it val",
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="the dataset folder")
+    p.add_argument(
+        "--episodes-per-town",
+        type=positive_int,
+        default=5,
+        metavar="E",
+        help="episodes recorded in each town",
+    )
+    p.add_argument(
+        "--frames-per-episode", type=positive_int, default=96, metavar="F", help="frames of each episode"
+    )
+    p.add_argument("--fps", type=positive_float, default=10.0, help="frames per second of sim time")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="frame size")
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, metavar="S", help="base seed of towns and episodes"
+    )
     p.add_argument(
         "--dynamic-fraction",
         type=float,
@@ -391,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="P",
         help="share of episodes with dynamic weather (default 0.8); the rest use presets",
     )
-    p.add_argument("--warmup-s", type=float, default=120.0)
+    p.add_argument("--warmup-s", type=float, default=120.0, help="traffic seconds before frame 0")
     p.add_argument(
         "--style",
         action="append",
@@ -407,28 +477,59 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="W",
         help="episodes recorded at once (default: the number of cores)",
     )
-    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local processes, or Ray tasks (the [ray] extra)",
+    )
     p.add_argument("--address", metavar="ADDR", help="Ray cluster address (default: a local Ray instance)")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset made with other settings")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser("check", help="validate a dataset and print its statistics")
-    p.add_argument("dir", metavar="DIR")
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("dir", metavar="DIR", help="a dataset made by `simdata generate`")
+    p.add_argument(
+        "-q", "--quiet", action="store_true", help="only the verdict: no progress bar or statistics"
+    )
     p.set_defaults(func=_cmd_check)
 
-    p = sub.add_parser("view", help="an MP4 per town and an HTML page for the dataset")
-    p.add_argument("dir", metavar="DIR")
-    p.add_argument("--episode", metavar="TOWN/EPISODE", help="only this episode's MP4")
-    p.add_argument("--out", metavar="PATH", help="folder (or .mp4 file with --episode); default DIR/view")
+    p = sub.add_parser(
+        "view",
+        help="an H.264 MP4 per episode and an HTML page for the dataset, or a Rerun recording",
+    )
+    p.add_argument("dir", metavar="DIR", help="a dataset made by `simdata generate`")
+    p.add_argument("--episode", metavar="TOWN/EPISODE", help="only this episode")
+    p.add_argument(
+        "--out",
+        metavar="PATH",
+        help="folder (or FILE.mp4 with --episode, FILE.rrd with --rerun); default DIR/view",
+    )
+    p.add_argument(
+        "--rerun",
+        action="store_true",
+        help="write a Rerun recording instead (RGB, labels, depth, instances, camera, 3D boxes, roads, "
+        "weather; the [rerun] extra): DIR/view/dataset.rrd, or TOWN_EPISODE.rrd with --episode",
+    )
     p.set_defaults(func=_cmd_view)
 
+    p = sub.add_parser(
+        "export",
+        help="a dataset in another layout: Cityscapes' leftImg8bit, leftImg8bit_sequence and gtFine",
+        description="Write DIR in Cityscapes' folders and names, towns as cities in their splits, with "
+        "Cityscapes label ids, instance ids and colours (see simdata/export.py for the class mapping).",
+    )
+    p.add_argument("dir", metavar="DIR", help="a dataset made by `simdata generate`")
+    p.add_argument("--format", choices=("cityscapes",), default="cityscapes", help="the layout to write")
+    p.add_argument("--out", required=True, metavar="OUT", help="a new folder to write it into")
+    p.set_defaults(func=_cmd_export)
+
     p = sub.add_parser("bench", help="frames per second of sim + render, per stage")
-    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH")
-    p.add_argument("--frames", type=positive_int, default=100, metavar="N")
+    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="frame size")
+    p.add_argument("--frames", type=positive_int, default=100, metavar="N", help="frames timed per run")
     p.add_argument("--town", metavar="TOWN_DIR", help="a built town (default: a fresh downtown)")
-    p.add_argument("--weather", default="ClearNoon", metavar="PRESET")
+    p.add_argument("--weather", default="ClearNoon", metavar="PRESET", help="weather preset")
     p.add_argument(
         "--antialias",
         choices=ANTIALIAS_MODES,
@@ -447,7 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the highway-env scenario of --env highway3d (default highway; e.g. highway-fast)",
     )
     p.set_defaults(func=_cmd_bench)
-    return parser
+    return with_defaults_shown(parser)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

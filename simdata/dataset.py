@@ -62,7 +62,8 @@ _LAYERS = {
 }
 
 
-def _write_png(path: Path, image: np.ndarray) -> None:
+def write_png(path: Path, image: np.ndarray) -> None:
+    """Write an RGB (H, W, 3) or single-channel uint8/uint16 image as PNG, as episodes are."""
     if image.ndim == 3:
         image = image[:, :, ::-1]  # OpenCV writes BGR
     if not cv2.imwrite(
@@ -129,10 +130,10 @@ class EpisodeWriter:
         elif self._shape != rgb.shape[:2]:
             raise ValueError(f"frame size changed from {self._shape} to {rgb.shape[:2]}")
         name = FRAME_PNG.format(index=self.n_frames)
-        _write_png(self.tmp / RGB_DIR / name, rgb)
-        _write_png(self.tmp / LABELS_DIR / name, labels)
-        _write_png(self.tmp / DEPTH_DIR / name, depth_to_png(depth_m))
-        _write_png(self.tmp / INSTANCES_DIR / name, instances)
+        write_png(self.tmp / RGB_DIR / name, rgb)
+        write_png(self.tmp / LABELS_DIR / name, labels)
+        write_png(self.tmp / DEPTH_DIR / name, depth_to_png(depth_m))
+        write_png(self.tmp / INSTANCES_DIR / name, instances)
         self._frames.write(json.dumps({"index": self.n_frames, **meta}, sort_keys=True) + "\n")
         self.n_frames += 1
 

@@ -1,4 +1,4 @@
-"""`simdata view`: an MP4 of an episode (RGB | labels | depth, weather written on it) and an
+"""`simdata view`: an H.264 MP4 of an episode (RGB | labels | depth, weather written on it) and an
 HTML page for a whole dataset that opens in a browser with no server."""
 
 from __future__ import annotations
@@ -14,8 +14,10 @@ import numpy as np
 from simdata.check import Report, check_dataset
 from simdata.dataset import SPLITS, TOWNS_DIR, Dataset, EpisodeRef
 from simdata.gallery import panel
+from simdata.video import VideoWriter
 
 VIEW_DIR = "view"
+VIDEO_WIDTH = 768  # px on the page: RGB | labels | depth, each 256 wide
 PATH_COLOURS = [
     (230, 25, 75),
     (60, 180, 75),
@@ -37,31 +39,22 @@ def _weather_text(weather: dict[str, float], t_s: float) -> str:
 
 
 def write_video(episode: EpisodeRef, path: Path, fps: float) -> Path:
-    """An MP4 (MPEG-4 part 2) of the episode: RGB | colourised labels | depth, weather written on top."""
+    """An H.264 MP4 of the episode: RGB | colourised labels | depth, weather written on top."""
     frames = Dataset.frames_meta(episode)
-    first = Dataset.load_frame(episode, 0)
-    h, w = first["labels"].shape
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial.mp4")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (3 * w, h))
-    if not writer.isOpened():
-        raise RuntimeError(f"OpenCV cannot write MP4 to {path}")
-    try:
+    h = Dataset.load_frame(episode, 0)["labels"].shape[0]
+    scale = max(0.35, h / 640)
+    with VideoWriter(path, fps) as video:
         t0 = frames[0]["sim_time_s"]
         for index, meta in enumerate(frames):
             f = Dataset.load_frame(episode, index)
-            img = np.ascontiguousarray(panel(f["rgb"], f["labels"], f["depth"])[:, :, ::-1])
+            img = np.ascontiguousarray(panel(f["rgb"], f["labels"], f["depth"]))
             text = _weather_text(meta["weather"], meta["sim_time_s"] - t0)
-            scale = max(0.35, h / 640)
             (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
             img[: th + base + 8, : tw + 12] //= 3  # a dark band keeps the text readable on any frame
             cv2.putText(
                 img, text, (6, th + 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA
             )
-            writer.write(img)
-    finally:
-        writer.release()
-    tmp.replace(path)
+            video.write(img)
     return path
 
 
@@ -73,24 +66,30 @@ def _png64(rgb: np.ndarray, fmt: str = ".png") -> str:
     return f"data:{mime};base64,{base64.b64encode(data.tobytes()).decode()}"
 
 
-def town_map(root: Path, town: str, episodes: list[EpisodeRef], size_px: int = 420) -> np.ndarray:
-    """A top-down map: roads grey, sidewalks light, each episode's ego path in its colour."""
+def town_roads(root: Path, town: str) -> tuple[list, list, list]:
+    """A dataset town's driving lanes and sidewalks as (centre line (N, 2+), width m), and its
+    junction polygons, in the world frame (a SUMO town or a highway-env scene)."""
     from simdata.highway import LANES_FILE, read_lanes  # noqa: PLC0415
     from simdata.network import read_network  # noqa: PLC0415
 
     folder = root / TOWNS_DIR / town
     if (folder / LANES_FILE).is_file():  # a highway-env scene
-        roads = [(lane.centre, lane.width_m) for lane in read_lanes(folder / LANES_FILE)]
-        walks, junctions = [], []
-        points = np.vstack([c for c, _ in roads])
-        xmin, ymin = points.min(axis=0)
-        xmax, ymax = points.max(axis=0)
-    else:
-        net = read_network(folder / "net.net.xml")
-        roads = [(lane.shape, lane.width_m) for lane in net.driving_lanes()]
-        walks = [(lane.shape, lane.width_m) for lane in net.sidewalk_lanes()]
-        junctions = [j.polygon for j in net.junctions.values() if len(j.polygon) >= 3]
-        xmin, ymin, xmax, ymax = net.bounds
+        return [(lane.centre, lane.width_m) for lane in read_lanes(folder / LANES_FILE)], [], []
+    net = read_network(folder / "net.net.xml")
+    roads = [(lane.shape, lane.width_m) for lane in net.driving_lanes()]
+    walks = [(lane.shape, lane.width_m) for lane in net.sidewalk_lanes()]
+    junctions = [j.polygon for j in net.junctions.values() if len(j.polygon) >= 3]
+    return roads, walks, junctions
+
+
+def town_map(root: Path, town: str, episodes: list[EpisodeRef], size_px: int = 420) -> np.ndarray:
+    """A top-down map: roads grey, sidewalks light, each episode's ego path in its colour."""
+    roads, walks, junctions = town_roads(root, town)
+    points = np.vstack(
+        [np.asarray(c)[:, :2] for c, _ in roads + walks] + [np.asarray(j)[:, :2] for j in junctions]
+    )
+    xmin, ymin = points.min(axis=0)
+    xmax, ymax = points.max(axis=0)
     scale = (size_px - 20) / max(xmax - xmin, ymax - ymin, 1.0)
     img = np.full((size_px, size_px, 3), (235, 240, 230), np.uint8)
     # centred: a motorway is a long thin town
@@ -146,7 +145,7 @@ def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -
         f"<!doctype html><meta charset='utf-8'><title>{html.escape(root.name)} — simdata dataset</title>",
         "<style>body{font-family:sans-serif;margin:24px;color:#222}h2{margin-top:32px}"
         "table{border-collapse:collapse}td,th{padding:3px 8px;border-bottom:1px solid #ddd;text-align:left}"
-        ".ep{display:inline-block;vertical-align:top;margin:6px 12px 6px 0}.ep img{display:block}"
+        ".ep{display:inline-block;vertical-align:top;margin:6px 12px 6px 0}.ep img,.ep video{display:block}"
         ".legend span{display:inline-block;width:12px;height:12px;margin:0 4px 0 10px}</style>",
         f"<h1>Dataset {html.escape(root.name)}</h1>",
         f"<p>format v{info.format_version}, simdata {html.escape(info.generator_version)}, "
@@ -195,17 +194,17 @@ def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -
                 if weather["kind"] == "dynamic"
                 else weather["preset"]
             )
-            thumbs = "".join(
-                f"<img src='{_png64(cv2.resize(Dataset.load_frame(episode, i)['rgb'], (192, 96)), '.jpg')}' "
-                f"style='display:inline' alt='frame {i}'>"
-                for i in (0, episode.n_frames // 2, episode.n_frames - 1)
-            )
             colour = "#{:02x}{:02x}{:02x}".format(*PATH_COLOURS[k % len(PATH_COLOURS)])
-            video = videos.get(episode.key)
-            link = f" · <a href='{html.escape(video)}'>video</a>" if video else ""
+            middle = Dataset.load_frame(episode, episode.n_frames // 2)
+            poster = _png64(panel(middle["rgb"], middle["labels"], middle["depth"]), ".jpg")
+            shown = (
+                f"<video src='{html.escape(videos[episode.key])}' poster='{poster}' controls muted loop "
+                f"preload='metadata' width='{VIDEO_WIDTH}' title='{episode.key}: RGB | labels | depth'>"
+                "</video>"
+            )
             parts.append(
                 f"<div class='ep'><b style='color:{colour}'>{episode.name}</b> · {label} · "
-                f"{episode.n_frames} frames{link}<br>{thumbs}{_timeline_svg(frames)}</div>"
+                f"{episode.n_frames} frames<br>{shown}{_timeline_svg(frames)}</div>"
             )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(parts) + "\n", encoding="utf-8")
@@ -213,7 +212,7 @@ def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -
 
 
 def view(root: str | Path, episode: str | None = None, out: str | Path | None = None) -> dict[str, Path]:
-    """Write the dataset page and MP4s (one per town, or the one `episode` = TOWN/EPISODE)."""
+    """Write the dataset page and an MP4 per episode (or only the one `episode` = TOWN/EPISODE)."""
     root = Path(root)
     dataset = Dataset(root)
     target = Path(out) if out else root / VIEW_DIR
@@ -226,13 +225,9 @@ def view(root: str | Path, episode: str | None = None, out: str | Path | None = 
             raise ValueError(f"no episode {episode!r} in {root}; episodes look like {keys}")
         path = target if target.suffix == ".mp4" else target / f"{match[0].town}_{match[0].name}.mp4"
         return {"video": write_video(match[0], path, dataset.info.fps)}
-    videos = {}
-    written = {}
-    for town in dataset.towns:
-        episodes = dataset.episodes(town=town)
-        if episodes:
-            path = write_video(episodes[0], target / f"{town}_{episodes[0].name}.mp4", dataset.info.fps)
-            videos[episodes[0].key] = path.name
-            written[episodes[0].key] = path
+    videos, written = {}, {}
+    for ep in dataset.episodes():
+        path = write_video(ep, target / f"{ep.town}_{ep.name}.mp4", dataset.info.fps)
+        videos[ep.key], written[ep.key] = path.name, path
     written["page"] = write_page(root, check_dataset(root), videos, target / "index.html")
     return written

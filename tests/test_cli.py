@@ -1,9 +1,15 @@
-"""The simdata command line: bad input gets a clear error, good input builds towns."""
+"""The command lines: bad input gets a clear error, good input builds towns, every flag is described."""
 
 from __future__ import annotations
 
+import argparse
+import importlib
+
 import pytest
 
+from driveguard.cli import build_parser as driveguard_parser
+from simdata import __version__
+from simdata.cli import build_parser as simdata_parser
 from simdata.cli import main
 
 
@@ -64,3 +70,33 @@ def test_styles_lists_the_registry(capsys):
     assert lines[0].split()[:3] == ["town01", "downtown", "grid"] and len(lines) >= 7
     # highway-env scenes get no town number: town06 is downtown again, with a new seed
     assert lines[5].split()[:3] == ["--style", "motorway", "highway"]
+
+
+def _commands():
+    for program, build in (("simdata", simdata_parser), ("driveguard", driveguard_parser)):
+        parser = build()
+        (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        for name, command in sub.choices.items():
+            yield f"{program} {name}", command
+
+
+@pytest.mark.parametrize("name, command", list(_commands()), ids=lambda v: v if isinstance(v, str) else "")
+def test_every_flag_has_a_help_line_that_shows_its_default(name, command):
+    text = command.format_help()
+    for action in command._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        assert action.help, f"{name} {action.option_strings or action.dest} has no help line"
+        default = action.default
+        if action.option_strings and default not in (None, False, []):
+            shown = "x".join(map(str, default)) if isinstance(default, tuple) else str(default)
+            line = " ".join(text.split())  # argparse wraps help text
+            assert "default" in action.help or f"(default: {shown})" in line, (name, action.option_strings)
+
+
+@pytest.mark.parametrize("program", ["simdata", "driveguard"])
+def test_version_is_printed(program, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        importlib.import_module(f"{program}.cli").main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"{program} {__version__}"

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -149,3 +152,15 @@ def test_bad_input_gets_clear_errors(town_env):
     for action in (7, -1, "FASTER"):
         with pytest.raises(ValueError, match="outside the action space.*3=FASTER"):
             town_env.step(action)
+
+
+def test_an_env_is_made_from_gymnasium_alone_with_the_module_prefix():
+    """Gymnasium 1.x has no plugin entry points; its "module:id" form imports the module first."""
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('simdata.envs:simdata/Highway3D-v0', size=(64, 32))\n"
+        "print(env.spec.id, env.observation_space['rgb'].shape)\n"
+        "env.close()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["simdata/Highway3D-v0", "(32,", "64,", "3)"]

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import json
 import os
+import pty
 import shutil
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import time
 from pathlib import Path
 
@@ -399,12 +403,203 @@ def test_bad_generate_arguments_are_named(tmp_path, capsys, args, message):
     assert not (tmp_path / "ds").exists()
 
 
-def test_view_writes_a_page_and_videos(reference, tmp_path):
-    from simdata.view import view
+def test_view_writes_a_page_with_an_h264_video_per_episode(reference, tmp_path):
+    import av  # noqa: PLC0415
+
+    from simdata.view import view  # noqa: PLC0415
 
     out = _copy(reference, tmp_path)
     written = view(out)
     page = written["page"].read_text()
     assert "town01" in page and "town02" in page and page.count("<svg") == 4 and "data:image/png" in page
-    videos = [p for k, p in written.items() if k != "page"]
-    assert len(videos) == 2 and all(p.stat().st_size > 1000 for p in videos)
+    videos = {k: p for k, p in written.items() if k != "page"}
+    assert sorted(videos) == [e.key for e in Dataset(out).episodes()]  # every episode, not one per town
+    for path in videos.values():
+        assert f"<video src='{path.name}'" in page
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            assert stream.codec_context.name == "h264" and stream.codec_context.pix_fmt == "yuv420p"
+            frames = list(container.decode(stream))
+        assert len(frames) == 3 and (frames[0].width, frames[0].height) == (
+            3 * 64,
+            32,
+        )  # RGB | labels | depth
+
+
+def _check_stderr(dataset: Path, *, terminal: bool) -> str:
+    """`simdata check`'s stderr, written to a pipe or to a pseudo-terminal."""
+    command = [sys.executable, "-m", "simdata.cli", "check", str(dataset)]
+    if not terminal:
+        return subprocess.run(command, capture_output=True, text=True, check=True).stderr
+    primary, secondary = pty.openpty()
+    fcntl.ioctl(secondary, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # 100 columns
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=secondary)
+    os.close(secondary)
+    chunks = []
+    while True:
+        try:
+            chunk = os.read(primary, 4096)
+        except OSError:  # the terminal closes when the command ends
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    os.close(primary)
+    assert proc.wait() == 0
+    return b"".join(chunks).decode(errors="replace")
+
+
+def test_progress_bars_show_on_a_terminal_only(reference):
+    assert "episodes" in _check_stderr(reference, terminal=True)
+    assert "episodes" not in _check_stderr(reference, terminal=False)
+
+
+def _rrd_chunks(path: Path) -> dict[str, list]:
+    """Rerun's own reader: the record batches of each entity in a .rrd file."""
+    from rerun.chunk import RrdReader  # noqa: PLC0415 - the [rerun] extra, in dev
+
+    chunks: dict[str, list] = {}
+    for chunk in RrdReader(path).stream().collect().stream():
+        chunks.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    return chunks
+
+
+def test_a_rerun_recording_holds_every_frame_of_every_layer(reference, tmp_path):
+    out = tmp_path / "all.rrd"
+    assert main(["view", str(reference), "--rerun", "--out", str(out)]) == 0
+    chunks = _rrd_chunks(out)
+    episodes = Dataset(reference).episodes()
+    for ep in episodes:
+        frames = Dataset.frames_meta(ep)
+        for entity in ("camera/rgb", "camera/labels", "camera/depth", "camera/instances", "actors"):
+            batches = chunks[f"/{ep.key}/world/{entity}"]
+            indices = sorted(i for b in batches for i in b.column("frame").to_pylist())
+            assert indices == list(range(ep.n_frames)), (ep.key, entity)
+        for entity in ("roads", "sidewalks", "ego_path"):
+            assert f"/{ep.key}/world/{entity}" in chunks
+        assert sum(b.num_rows for b in chunks[f"/{ep.key}/weather/fog_density"]) == ep.n_frames
+        # the boxes of frame 0 are the actors frames.jsonl lists, with their CARLA class ids
+        (first,) = [b for b in chunks[f"/{ep.key}/world/actors"] if 0 in b.column("frame").to_pylist()]
+        row = first.column("frame").to_pylist().index(0)
+        labels = first.column("Boxes3D:labels")[row].as_py() or []
+        assert labels == [a["id"] for a in frames[0]["actors"]]
+        # the camera: a static pinhole with K, and a pose per frame
+        (pinhole,) = [
+            b for b in chunks[f"/{ep.key}/world/camera"] if "Pinhole:image_from_camera" in b.schema.names
+        ]
+        k = np.asarray(pinhole.column("Pinhole:image_from_camera")[0].as_py()).reshape(3, 3).T
+        assert np.allclose(k, Dataset(reference).info.camera["K"])
+    (context,) = chunks["/"]
+    assert "Pedestrian" in str(context.column("AnnotationContext:context")[0])
+
+
+def test_a_rerun_recording_of_one_episode_and_bad_names(reference, tmp_path, capsys):
+    assert (
+        main(
+            ["view", str(reference), "--rerun", "--episode", "town01/ep001", "--out", str(tmp_path / "a.rrd")]
+        )
+        == 0
+    )
+    assert {
+        p.split("/")[1] + "/" + p.split("/")[2] for p in _rrd_chunks(tmp_path / "a.rrd") if p.count("/") > 2
+    } == {"town01/ep001"}
+    assert main(["view", str(reference), "--rerun", "--out", str(tmp_path / "a.mp4")]) == 2
+    assert "a Rerun recording is a .rrd file" in capsys.readouterr().err
+    assert (
+        main(
+            ["view", str(reference), "--rerun", "--episode", "town09/ep000", "--out", str(tmp_path / "b.rrd")]
+        )
+        == 2
+    )
+    assert "no episode 'town09/ep000'" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.rrd"]  # nothing half-written
+
+
+def test_the_cityscapes_export_has_its_layout_names_and_label_table(reference, tmp_path):
+    from cityscapesscripts.helpers.csHelpers import getCsFileInfo  # noqa: PLC0415 - dev only
+    from cityscapesscripts.helpers.labels import id2label  # noqa: PLC0415
+
+    from simdata.export import CITYSCAPES_LABELS, export  # noqa: PLC0415
+
+    out = tmp_path / "cs"
+    assert main(["export", str(reference), "--out", str(out)]) == 0
+    for label_id, (name, rgb, instances) in CITYSCAPES_LABELS.items():  # the official table
+        official = id2label[label_id]
+        assert (official.name, official.color, official.hasInstances) == (name, rgb, instances)
+    for ep in Dataset(reference).episodes():
+        meta = Dataset.frames_meta(ep)
+        for index in range(ep.n_frames):
+            stem = f"{ep.town}_{int(ep.name[2:]):06d}_{index:06d}"
+            rgb = out / "leftImg8bit" / ep.split / ep.town / f"{stem}_leftImg8bit.png"
+            info = getCsFileInfo(str(rgb))
+            assert (info.city, int(info.sequenceNb), int(info.frameNb), info.type) == (
+                ep.town,
+                int(ep.name[2:]),
+                index,
+                "leftImg8bit",
+            )
+            assert rgb.read_bytes() == (ep.path / "rgb" / f"{index:06d}.png").read_bytes()
+            assert (out / "leftImg8bit_sequence" / ep.split / ep.town / rgb.name).is_file()
+            gt = out / "gtFine" / ep.split / ep.town
+            ids = cv2.imread(str(gt / f"{stem}_gtFine_labelIds.png"), cv2.IMREAD_UNCHANGED)
+            inst = cv2.imread(str(gt / f"{stem}_gtFine_instanceIds.png"), cv2.IMREAD_UNCHANGED)
+            colour = cv2.imread(str(gt / f"{stem}_gtFine_color.png"))[:, :, ::-1]
+            labels = Dataset.load_frame(ep, index, ("labels", "instances"))
+            assert np.array_equal(ids == 7, np.isin(labels["labels"], [6, 7]))  # Road and RoadLine are road
+            assert np.array_equal(ids == 23, labels["labels"] == 13)  # Sky
+            for c in np.unique(ids):
+                assert (colour[ids == c] == CITYSCAPES_LABELS[int(c)][1]).all()
+            things = inst >= 1000
+            assert np.array_equal(inst[things] // 1000, ids[things]) and np.array_equal(
+                inst[~things], ids[~things]
+            )
+            for actor in meta[index]["actors"]:  # each actor's pixels take its type's label
+                pixels = labels["instances"] == actor["instance"]
+                expected = {"bus": 28, "truck": 27, "bicycle": 33, "motorcycle": 32, "pedestrian": 24}.get(
+                    actor["type"], 26
+                )
+                assert (ids[pixels] == expected).all() and len(np.unique(inst[pixels])) <= 1
+    assert json.loads((out / "simdata.json").read_text())["frames"] == {"train": 6, "test": 6}
+    with pytest.raises(FileExistsError, match="already exists"):
+        export(reference, out)
+
+
+def test_the_official_cityscapes_evaluation_reads_the_export(reference, tmp_path):
+    from cityscapesscripts.evaluation import evalPixelLevelSemanticLabeling as official  # noqa: PLC0415
+
+    from simdata.export import export  # noqa: PLC0415
+
+    export(reference, tmp_path / "cs")
+    truth = sorted(str(p) for p in (tmp_path / "cs" / "gtFine").glob("*/*/*_gtFine_labelIds.png"))
+    official.args.quiet, official.args.JSONOutput = True, False
+    official.args.evalInstLevelScore = False  # its instance path calls np.in1d, gone in numpy 2.4
+    assert official.evaluateImgLists(truth, truth, official.args)["averageScoreClasses"] == 1.0
+    # a prediction that calls every car road: the evaluation sees it
+    wrong = tmp_path / "wrong"
+    wrong.mkdir()
+    predicted = []
+    for path in truth:
+        ids = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        ids[ids == 26] = 7
+        predicted.append(str(wrong / Path(path).name))
+        cv2.imwrite(predicted[-1], ids)
+    scores = official.evaluateImgLists(predicted, truth, official.args)["classScores"]
+    assert scores["car"] == 0.0 and 0 < scores["road"] < 1.0 and scores["sky"] == 1.0
+
+
+def test_a_failing_export_leaves_nothing(reference, tmp_path, monkeypatch):
+    from simdata import export as export_module  # noqa: PLC0415
+
+    calls = [0]
+    real = export_module.write_png
+
+    def fail_later(path, image):
+        calls[0] += 1
+        if calls[0] > 5:
+            raise OSError("disk full")
+        real(path, image)
+
+    monkeypatch.setattr(export_module, "write_png", fail_later)
+    with pytest.raises(OSError, match="disk full"):
+        export_module.export(reference, tmp_path / "cs")
+    assert list(tmp_path.iterdir()) == []

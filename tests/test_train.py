@@ -265,6 +265,40 @@ def test_cityscapes_frames_give_previous_frames_and_join_training(data, tmp_path
     assert "mean_1_4" in metrics
 
 
+def test_training_reads_a_simdata_dataset_exported_as_cityscapes(data, tmp_path):
+    from driveguard.data import CityscapesFrames
+    from simdata.export import export
+
+    export(data, tmp_path / "cs")
+    city = CityscapesFrames(tmp_path / "cs", "train", temporal=True, size=(64, 32))
+    assert len(city) == 6 and city.sequence
+    assert city.previous_path(3).name == "town01_000000_000002_leftImg8bit.png"
+    args = [
+        "train",
+        "--data",
+        str(data),
+        "--out",
+        str(tmp_path / "run"),
+        "--cityscapes",
+        str(tmp_path / "cs"),
+    ]
+    args += [
+        "--max-steps",
+        "1",
+        "--batch-size",
+        "2",
+        "--crop",
+        "64x32",
+        "--val-frames",
+        "1",
+        "--workers",
+        "0",
+        "-q",
+    ]
+    assert main(args) == 0
+    assert checkpoint.load(tmp_path / "run" / LAST)["step"] == 1
+
+
 def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(data, tmp_path, monkeypatch, capsys):
     out = tmp_path / "run"
     train(_cfg(data, out, epochs=1), progress=False)

@@ -2,7 +2,25 @@
 # Makes sure the system libraries for headless rendering are present: EGL (default) and
 # OSMesa (fallback). Installs them with apt-get when missing and possible; otherwise says
 # what to install. Quick when everything is there.
+# `system-deps.sh browser` does the same for Chromium, which the browser test drives.
 set -euo pipefail
+
+apt_install() {
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq >/dev/null
+  apt-get install -y -qq --no-install-recommends "$@" >/dev/null
+}
+
+if [ "${1:-}" = browser ]; then
+  command -v chromium >/dev/null 2>&1 && exit 0
+  if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" -eq 0 ]; then
+    echo "Installing Chromium for the browser test"
+    apt_install chromium
+    exit 0
+  fi
+  echo "The browser test needs Chromium: sudo apt-get install chromium (or your distribution's package)" >&2
+  exit 1
+fi
 
 # library soname -> Debian package
 declare -A PACKAGES=(
@@ -26,9 +44,7 @@ dri_present || missing+=(libgl1-mesa-dri)
 mapfile -t missing < <(printf '%s\n' "${missing[@]}" | sort -u)
 if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" -eq 0 ]; then
   echo "Installing system libraries for headless rendering: ${missing[*]}"
-  export DEBIAN_FRONTEND=noninteractive
-  apt-get update -qq >/dev/null
-  apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  apt_install "${missing[@]}"
   exit 0
 fi
 echo "Missing system libraries for headless rendering: ${missing[*]}" >&2
