@@ -174,7 +174,9 @@ def _write_export(dataset: Dataset, root: Path, tmp: Path, counts: dict[str, int
             _link_or_copy(src, folders["leftImg8bit"] / f"{stem}_leftImg8bit.png")
             _link_or_copy(src, folders["leftImg8bit_sequence"] / f"{stem}_leftImg8bit.png")
             frame = Dataset.load_frame(episode, index, layers)
-            label_ids, instance_ids = frame_ids(frame["labels"], frame.get("instances"), meta.get("actors", []))
+            label_ids, instance_ids = frame_ids(
+                frame["labels"], frame.get("instances"), meta.get("actors", [])
+            )
             gt = folders["gtFine"]
             write_png(gt / f"{stem}_gtFine_labelIds.png", label_ids)
             write_png(gt / f"{stem}_gtFine_instanceIds.png", instance_ids)

@@ -10,7 +10,7 @@ import numpy as np
 
 from simdata.camera import Camera
 from simdata.classes import colorize
-from simdata.dataset import _write_png
+from simdata.dataset import write_png
 from simdata.episode import load_world, open_traffic
 from simdata.weather import PRESETS, lighting, preset
 
@@ -60,7 +60,7 @@ def render_gallery(
         for name in names:
             frame = renderer.render(snap, pose, lighting(preset(name)), seed=seed)
             path = out_dir / f"{info['id']}_{name}.png"
-            _write_png(path, panel(frame.rgb, frame.labels, frame.depth))
+            write_png(path, panel(frame.rgb, frame.labels, frame.depth))
             written.append(path)
     return written
 
@@ -138,5 +138,5 @@ def render_actors(town_dir: Path, out_path: Path, *, size: tuple[int, int] = (25
     bottom = np.hstack([colorize(f.labels) for f in frames])
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    _write_png(out_path, np.vstack([top, bottom]))
+    write_png(out_path, np.vstack([top, bottom]))
     return out_path
