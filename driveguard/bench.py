@@ -141,3 +141,87 @@ def format_train_report(result: dict) -> str:
         lines.append(f"  {k:18s} {v:6.1f} images/s  x{result['speedup'][k]:.2f}  runs {result['runs'][k]}")
     lines.append(json.dumps(result, sort_keys=True))
     return "\n".join(lines)
+
+
+GUARD_KINDS = ("plain", "attacked", "guarded")
+
+
+def env_bench(
+    env: str = "town",
+    *,
+    run: str | None = None,
+    onnx: str | None = None,
+    town: str | None = None,
+    scenario: str = "highway",
+    level: int = 3,
+    size: tuple[int, int] = (256, 128),
+    steps: int = 20,
+    repeats: int = 3,
+) -> dict:
+    """Steps/s of a simdata environment plain, under an attack (AttackObservation at `level`)
+    and attacked then restored (GuardObservation with `run` or `onnx`), interleaved over
+    `repeats` runs of `steps` timed steps after a reset; and the PSNR of the attacked and of
+    the guarded frame against the clean one, averaged over the steps."""
+    import gymnasium as gym  # noqa: PLC0415
+
+    import simdata.envs  # noqa: F401, PLC0415 - registers the environments
+    from driveguard.envs import AttackObservation, GuardObservation  # noqa: PLC0415
+    from driveguard.metrics import image_metrics  # noqa: PLC0415
+
+    if env not in ("town", "highway3d"):
+        raise ValueError(f"unknown environment {env!r}; use town or highway3d")
+    if (run is None) == (onnx is None):
+        raise ValueError("give the restorer: --run RUN_DIR or --onnx FILE.onnx")
+
+    def make(kind: str) -> gym.Env:
+        if env == "town":
+            where = {"town": town} if town else {}
+            base = gym.make("simdata/Town-v0", size=size, **where)
+        else:
+            base = gym.make("simdata/Highway3D-v0", scenario=scenario, size=size)
+        if kind == "plain":
+            return base
+        attacked = AttackObservation(base, level=level)
+        return attacked if kind == "attacked" else GuardObservation(attacked, run=run, onnx=onnx)
+
+    times: dict[str, list[float]] = {k: [] for k in GUARD_KINDS}
+    psnr: dict[str, list[float]] = {"attacked": [], "guarded": []}
+    for r in range(repeats):
+        for kind in GUARD_KINDS:
+            e = make(kind)
+            try:
+                e.reset(seed=r)
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    obs, _, terminated, truncated, _ = e.step(1)  # IDLE: keep lane and speed
+                    if kind == "guarded" and r == 0:  # the quality, from the first run
+                        clean = e.env.clean.astype(np.float32) / 255
+                        for key, frame in (("attacked", e.seen), ("guarded", obs["rgb"])):
+                            psnr[key].append(image_metrics(frame.astype(np.float32) / 255, clean)["psnr"])
+                    if terminated or truncated:
+                        e.reset(seed=r + 100)
+                times[kind].append(steps / (time.perf_counter() - t0))
+            finally:
+                e.close()
+    return {
+        "env": env,
+        "size": f"{size[0]}x{size[1]}",
+        "level": level,
+        "steps": steps,
+        "restorer": str(onnx or run),
+        "steps_per_s": {k: round(statistics.median(v), 2) for k, v in times.items()},
+        "runs": {k: [round(x, 2) for x in v] for k, v in times.items()},
+        "psnr_db": {k: round(float(np.mean(v)), 2) for k, v in psnr.items() if v},
+    }
+
+
+def format_env_report(result: dict) -> str:
+    r = result
+    s = r["steps_per_s"]
+    return (
+        f"driveguard bench --env {r['env']} {r['size']}, level {r['level']}, {r['restorer']} "
+        f"(median of {len(r['runs']['plain'])} runs of {r['steps']} steps): plain {s['plain']}, "
+        f"attacked {s['attacked']}, guarded {s['guarded']} steps/s; PSNR attacked "
+        f"{r['psnr_db']['attacked']} dB, guarded {r['psnr_db']['guarded']} dB\n"
+        + json.dumps(r, sort_keys=True)
+    )

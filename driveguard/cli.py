@@ -142,8 +142,22 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    from driveguard import bench  # noqa: PLC0415
     from driveguard.bench import format_report, format_train_report, run_bench, train_bench  # noqa: PLC0415
 
+    if args.env:
+        result = bench.env_bench(
+            args.env,
+            run=args.run,
+            onnx=args.onnx,
+            town=args.town,
+            level=args.level,
+            size=args.size,
+            steps=args.steps,
+            repeats=args.repeats,
+        )
+        print(bench.format_env_report(result))
+        return 0
     if args.train:
         if not args.data:
             raise ValueError("--train needs --data DIR: training images/s includes making samples from it")
@@ -275,8 +289,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--train", action="store_true", help="training images/s instead (STAE, 256x128 crops, batch 8)"
     )
     p.add_argument("--data", metavar="DIR", help="the dataset to make training samples from (with --train)")
-    p.add_argument("--steps", type=positive_int, default=30, help="timed steps per run (with --train)")
-    p.add_argument("--repeats", type=positive_int, default=3, help="runs per setup (with --train)")
+    p.add_argument(
+        "--steps", type=positive_int, default=30, help="timed steps per run (with --train or --env)"
+    )
+    p.add_argument("--repeats", type=positive_int, default=3, help="runs per setup (with --train or --env)")
+    p.add_argument(
+        "--env",
+        choices=("town", "highway3d"),
+        help="steps/s of simdata/Town-v0 or Highway3D-v0 plain, attacked and guarded, with PSNR (--size "
+        "applies; 256x128 is what the README reports)",
+    )
+    p.add_argument("--run", metavar="RUN_DIR", help="the restorer of --env (a `driveguard train` run)")
+    p.add_argument("--onnx", metavar="FILE.onnx", help="or an exported restorer, on ONNX Runtime")
+    p.add_argument("--town", metavar="TOWN_DIR", help="the town of --env town (default: a fresh downtown)")
+    p.add_argument(
+        "--level", type=int, choices=range(5), default=3, metavar="LEVEL", help="attack level of --env"
+    )
     p.set_defaults(func=_cmd_bench)
     return with_defaults_shown(parser)
 

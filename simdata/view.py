@@ -198,8 +198,9 @@ def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -
             middle = Dataset.load_frame(episode, episode.n_frames // 2)
             poster = _png64(panel(middle["rgb"], middle["labels"], middle["depth"]), ".jpg")
             shown = (
-                f"<video src='{html.escape(videos[episode.key])}' poster='{poster}' controls muted loop "
-                f"preload='metadata' width='{VIDEO_WIDTH}' title='{episode.key}: RGB | labels | depth'>"
+                f"<video src='{html.escape(videos[episode.key])}' poster='{poster}' width='{VIDEO_WIDTH}' "
+                "controls autoplay muted loop playsinline preload='metadata' "
+                f"title='{episode.key}: RGB | labels | depth'>"
                 "</video>"
             )
             parts.append(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -103,3 +105,16 @@ def test_a_guarded_highway3d_passes_the_checker(restorer):
         assert obs["rgb"].shape == (48, 96, 3) and guarded.observation_space.contains(obs)
     finally:
         env.close()
+
+
+def test_the_env_bench_times_plain_attacked_and_guarded_steps(restorer, capsys):
+    from driveguard.cli import main  # noqa: PLC0415
+
+    args = ["bench", "--env", "highway3d", "--run", str(restorer), "--size", "64x32", "--steps", "3"]
+    assert main([*args, "--repeats", "1", "--level", "4"]) == 0
+    result = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert set(result["steps_per_s"]) == {"plain", "attacked", "guarded"}
+    assert all(v > 0 for v in result["steps_per_s"].values()) and result["level"] == 4
+    assert result["psnr_db"]["attacked"] < 30  # a level-4 attack is not the clean frame
+    assert main(["bench", "--env", "town"]) == 2
+    assert "give the restorer: --run RUN_DIR or --onnx FILE.onnx" in capsys.readouterr().err

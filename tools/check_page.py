@@ -3,7 +3,8 @@
 Every <video> must load and play (its time advances) and every <img> must decode. Prints one
 line per video and exits 1 if anything fails; with --screenshot, saves the page as a PNG.
 
-    python tools/check_page.py data/cl/view/index.html --screenshot docs/dataset_page.png
+    python tools/check_page.py data/cl/view/index.html \
+        --screenshot docs/dataset_page.png --scroll "h2 >> nth=1"
 
 Needs Playwright (the [browser] extra) and a Chromium (`make browser-deps` installs Debian's);
 Playwright drives that executable, so no browser is downloaded.
@@ -48,7 +49,9 @@ def find_chromium() -> str:
     raise SystemExit("no Chromium found: run `make browser-deps` (Debian: apt-get install chromium)")
 
 
-def check_page(page: Path, *, screenshot: Path | None = None, play_ms: int = 600) -> dict:
+def check_page(
+    page: Path, *, screenshot: Path | None = None, scroll: str | None = None, play_ms: int = 600
+) -> dict:
     """What the browser saw on `page`: per video its time after playing, size and error."""
     with sync_playwright() as p:
         browser = p.chromium.launch(
@@ -58,8 +61,13 @@ def check_page(page: Path, *, screenshot: Path | None = None, play_ms: int = 600
             tab = browser.new_page(viewport={"width": 1400, "height": 900})
             tab.goto(page.resolve().as_uri(), wait_until="load")
             seen = tab.evaluate(PROBE, play_ms)
-            if screenshot is not None:
-                tab.evaluate("() => window.scrollTo(0, 0)")
+            if screenshot is not None:  # the page as it shows, videos playing
+                tab.evaluate("async () => { for (const v of document.querySelectorAll('video')) v.play(); }")
+                tab.wait_for_timeout(1500)
+                if scroll:
+                    tab.locator(scroll).first.evaluate("e => e.scrollIntoView()")
+                else:
+                    tab.evaluate("() => window.scrollTo(0, 0)")
                 screenshot.parent.mkdir(parents=True, exist_ok=True)
                 tab.screenshot(path=str(screenshot), full_page=False)
         finally:
@@ -76,11 +84,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("page", type=Path, help="an index.html written by `simdata view`")
     parser.add_argument("--screenshot", type=Path, metavar="FILE.png", help="save the page's first screen")
+    parser.add_argument(
+        "--scroll", metavar="SELECTOR", help="scroll this element to the top before the screenshot (e.g. h2)"
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args()
     if not args.page.is_file():
         raise SystemExit(f"{args.page} does not exist; run `simdata view DIR` first")
-    seen = check_page(args.page, screenshot=args.screenshot)
+    seen = check_page(args.page, screenshot=args.screenshot, scroll=args.scroll)
     if args.json:
         print(json.dumps(seen))
     else:
