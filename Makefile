@@ -17,6 +17,7 @@ STYLE_ARGS := $(foreach s,$(STYLES),--style $(s))
 DATA  ?= data/cl
 RUN   ?= runs/stae-ssim-mse
 SEG_RUN ?= runs/segnet
+DETECT_RUN ?= runs/detector
 RESULTS ?= results
 # extra arguments, e.g. TRAIN_ARGS="--epochs 200 --schedule paper" for the paper's recipe
 TRAIN_ARGS ?=
@@ -37,7 +38,7 @@ help:
 	@echo "make lint              ruff"
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
 	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); about 25 min on 2 cores"
-	@echo "make eval              segmentation model (if missing), then every method on the test town -> $(RESULTS)"
+	@echo "make eval              segmentation model and attack detector (if missing), then every method on the test town -> $(RESULTS)"
 	@echo "make paper             the paper's 5 configurations + STAE under strong attacks + segmentation"
 	@echo "                       + evaluation under both profiles (resumable)"
 	@echo "make setup             build the environment only"
@@ -102,10 +103,12 @@ train: setup
 	$(BIN)/driveguard train --data $(DATA) --model stae --loss ssim-mse --out $(RUN) $(TRAIN_ARGS) \
 	  $(if $(wildcard $(RUN)/last.pt),--resume,)
 
-# The segmentation model is trained first (a finished run is kept, a cut-short one continued).
+# The segmentation model is trained first (a finished run is kept, a cut-short one continued),
+# then the attack detector (about 7 minutes; a run there is kept as it is).
 eval: setup
 	$(BIN)/driveguard train-seg --data $(DATA) --out $(SEG_RUN) $(SEG_ARGS) $(if $(wildcard $(SEG_RUN)/last.pt),--resume,)
-	$(BIN)/driveguard eval --data $(DATA) --runs $(RUN) --seg $(SEG_RUN) --out $(RESULTS)
+	$(if $(wildcard $(DETECT_RUN)/last.pt),,$(BIN)/driveguard train-detect --data $(DATA) --out $(DETECT_RUN))
+	$(BIN)/driveguard eval --data $(DATA) --runs $(RUN) --seg $(SEG_RUN) --detector $(DETECT_RUN) --out $(RESULTS)
 
 test: setup
 	$(BIN)/python -m pytest

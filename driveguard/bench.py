@@ -35,6 +35,13 @@ def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
             seconds = _time(lambda m=model, x=x, p=prev: m(x, p), repeats)
             result["frames_per_s"][f"{name} b{batch}"] = round(batch / seconds, 1)
     result["frames_per_s"].update(_onnx_runtime(width, height, repeats))
+    from driveguard.detect import Detector  # noqa: PLC0415
+
+    detector = Detector().eval()
+    for batch in (1, 8):
+        x = torch.rand(batch, 3, height, width)
+        seconds = _time(lambda d=detector, x=x: d(x), repeats * 4)
+        result["frames_per_s"][f"detector b{batch}"] = round(batch / seconds, 1)
     img = (np.random.default_rng(0).random((height, width, 3)) * 255).astype(np.uint8)
     result["frames_per_s"]["median 3x3"] = round(1 / _time(lambda: cv2.medianBlur(img, 3), repeats * 4), 1)
     result["frames_per_s"]["bilateral d=9"] = round(

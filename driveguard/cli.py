@@ -87,8 +87,27 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         attacks=args.attacks,
         cross_profile=args.cross_profile,
         progress=not args.quiet,
+        detector=args.detector,
     )
     print((Path(args.out) / "table.md").read_text(encoding="utf-8").split("\n## ")[0])
+    return 0
+
+
+def _cmd_train_detect(args: argparse.Namespace) -> int:
+    from driveguard.detect import DetectConfig, train_detector  # noqa: PLC0415
+
+    cfg = DetectConfig(
+        data=args.data,
+        out=args.out,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        crop=args.crop,
+        attacks=args.attacks,
+        seed=args.seed,
+        device=args.device,
+    )
+    metrics = train_detector(cfg, progress=not args.quiet)
+    print(json.dumps({k: round(v, 4) for k, v in metrics.items()}))
     return 0
 
 
@@ -126,6 +145,7 @@ def _cmd_restore(args: argparse.Namespace) -> int:
         attack=args.attack,
         attacks=args.attacks,
         side_by_side=args.side_by_side,
+        seg=args.seg,
         seed=args.seed,
         device=args.device,
         progress=not args.quiet,
@@ -248,7 +268,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="allow restorers trained under another profile than --attacks (or than each other)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--detector", metavar="DETECT_RUN", help="a `driveguard train-detect` run: AUROC and gated rows"
+    )
     p.set_defaults(func=_cmd_eval)
+    p = sub.add_parser("train-detect", help="train the attack detector: P(attacked) and a level per frame")
+    p.add_argument("--data", required=True, metavar="DIR", help="a dataset made by `simdata generate`")
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="folder for checkpoints and the log")
+    p.add_argument("--steps", type=positive_int, default=3000, help="training steps")
+    p.add_argument("--batch-size", type=positive_int, default=16, help="crops per step")
+    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH", help="training crop size")
+    p.add_argument("--attacks", default="paper", help="attack profile to detect: paper or strong")
+    p.add_argument("--seed", type=int, default=0, help="seed of weights, crops and attacks")
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train_detect)
     p = sub.add_parser(
         "calibrate", help="rank readings of the paper's attack table by how close its filter rows come"
     )
@@ -272,6 +306,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--attacks", help="attack profile for --attack (default: the restorer's)")
     p.add_argument("--side-by-side", action="store_true", help="write attacked | restored | clean")
+    p.add_argument(
+        "--seg",
+        metavar="SEG_RUN",
+        help="with --side-by-side: each panel above its segmentation (a train-seg run)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of --attack")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (torch only)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

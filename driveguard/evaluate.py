@@ -22,6 +22,8 @@ from tqdm import tqdm
 from driveguard import checkpoint, plots
 from driveguard.data import RestorationFrames
 from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
+from driveguard.detect import detection_report, format_detection, load_detector
+from driveguard.detect import predict as detect_predict
 from driveguard.filters import FILTERS, choose_parameters, get_filter
 from driveguard.metrics import Confusion, image_metrics, relative_drop
 from driveguard.segment import load_segnet, predict
@@ -85,10 +87,13 @@ def evaluate(
     attacks: str | None = None,
     cross_profile: bool = False,
     progress: bool = False,
+    detector: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate and write table.md, results.json, results.csv and grid.png into `out`.
 
-    The attacks are the profile the restorers were trained under (see choose_profile)."""
+    The attacks are the profile the restorers were trained under (see choose_profile). With
+    a `detector` run, each restorer also gets a gated row (restore only the frames the
+    detector flags) and the report an attack-detection section."""
     dev = pick_device(device)
     segnet = load_segnet(seg_run, dev)
     loaded = [checkpoint.load_restorer(Path(r), dev) for r in runs]
@@ -108,6 +113,9 @@ def evaluate(
     ]
     filters = {name: get_filter(name, **choose_parameters(name, val_samples)) for name in FILTERS}
     methods = ["unguarded", *filters, *(name for name, _ in restorers)]
+    gate = load_detector(detector, dev) if detector else None
+    if gate is not None:
+        methods += [f"{name} gated" for name, _ in restorers]
     # the grid shows the attacked frame, the median filter and up to two restorers
     shown = ["unguarded", "median", *[name for name, _ in restorers][-2:]]
     results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
@@ -130,6 +138,10 @@ def evaluate(
             for name, f in filters.items():
                 outputs[name] = f(degraded, previous)
             outputs.update(_restore(restorers, s["degraded"], s["previous"], dev))
+            if gate is not None:
+                flagged = detect_predict(gate, s["degraded"][None].to(dev))[0][0] > gate.threshold
+                for name, _ in restorers:
+                    outputs[f"{name} gated"] = outputs[name] if flagged else degraded
             for name, img in outputs.items():
                 m = image_metrics(img.astype(np.float32), clean)
                 for k in ("mse", "psnr", "ssim"):
@@ -163,6 +175,9 @@ def evaluate(
         "clean_miou": clean_miou,
         "paper_table2": {m: dict(zip(METRICS, v)) for m, v in PAPER_TABLE2.items()},
     }
+    if gate is not None:
+        report["detection"] = detection_report(gate, data, profile, frames=frames, seed=seed, device=dev)
+        report["detector"] = str(detector)
     (out_dir / "results.json").write_text(
         json.dumps(report, indent=2, default=float) + "\n", encoding="utf-8"
     )
@@ -309,6 +324,8 @@ def _table(report: dict[str, Any]) -> str:
                 f"| {label(m, report)} | {r['mse']:.4f} | {_psnr(r['psnr'], r['mse'])} | {r['ssim']:.4f} | "
                 f"{r['pixel_accuracy']:.4f} | {r['miou']:.4f} |"
             )
+    if "detection" in report:
+        lines += ["", format_detection(report["detection"])]
     return "\n".join(lines) + "\n"
 
 

@@ -212,6 +212,18 @@ class Stream:
         return restored
 
 
+def _segmenter(run: str | Path, device: str):
+    """frame (H, W, 3) float -> its segmentation in CARLA's colours, (H, W, 3) float."""
+    import torch  # noqa: PLC0415
+
+    from driveguard.segment import load_segnet, predict  # noqa: PLC0415
+    from simdata.classes import colorize  # noqa: PLC0415
+
+    dev = torch.device(device if device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
+    model = load_segnet(run, dev)
+    return lambda frame: to_float(colorize(predict(model, frame.astype(np.float32), dev)))
+
+
 def restore(
     input: str | Path,
     out: str | Path,
@@ -221,14 +233,21 @@ def restore(
     attack: int | None = None,
     attacks: str | None = None,
     side_by_side: bool = False,
+    seg: str | Path | None = None,
     seed: int = 0,
     device: str = "cpu",
     progress: bool = True,
 ) -> dict:
-    """Restore every frame of `input` into `out`; returns frames, frames/s and what was used."""
+    """Restore every frame of `input` into `out`; returns frames, frames/s and what was used.
+
+    With `seg` (a `driveguard train-seg` run) each panel of the side-by-side view has its
+    segmentation under it (this needs torch, also beside --onnx)."""
     if (run is None) == (onnx is None):
         raise ValueError("give exactly one of --run RUN and --onnx FILE")
+    if seg is not None and not side_by_side:
+        raise ValueError("--seg draws segmentation under the side-by-side panels; add --side-by-side")
     frames = Frames(input)  # a bad input is refused before anything is written
+    segment = _segmenter(seg, device) if seg is not None else None
     restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
     profile = attacks or restorer.attacks
     stream_attack = None
@@ -246,6 +265,8 @@ def restore(
             seen = stream_attack.apply(clean, rng) if stream_attack is not None else clean
             restored = stream(seen)
             panels = [seen, restored] + ([clean] if stream_attack is not None else [])
+            if segment is not None:
+                panels = [np.concatenate([p, segment(p)], axis=0) for p in panels]
             writer.write(to_uint8(np.concatenate(panels, axis=1) if side_by_side else restored))
             count += 1
         done = True
@@ -258,6 +279,7 @@ def restore(
         "restorer": restorer.name,
         "backend": "onnxruntime" if onnx is not None else "torch",
         "attack": None if stream_attack is None else {"level": attack, "profile": profile},
+        "segmentation": None if seg is None else str(seg),
         "out": str(out),
     }
 

@@ -129,3 +129,23 @@ def test_bench_times_onnx_runtime_beside_torch():
 
     rates = run_bench(64, 32, repeats=1)["frames_per_s"]
     assert {"stae b1", "stae b1 ort"} <= set(rates) and rates["stae b1 ort"] > 0 and rates["stae b1"] > 0
+
+
+def test_restore_draws_each_panels_segmentation_under_it(runs, tmp_path, capsys):
+    from driveguard.segment import SegConfig, load_segnet, predict, train_seg  # noqa: PLC0415
+    from simdata.classes import colorize  # noqa: PLC0415
+
+    root, data = runs
+    seg = tmp_path / "seg"
+    train_seg(SegConfig(data=str(data), out=str(seg), max_steps=1, batch_size=2, crop=(64, 32), val_frames=1,
+                        device="cpu"), progress=False)  # fmt: skip
+    episode = data / "episodes" / "town03" / "ep000"
+    args = ["restore", "--input", str(episode), "--run", str(root / "stae"), "--attack", "2", "-q"]
+    assert main([*args, "--side-by-side", "--seg", str(seg), "--out", str(tmp_path / "seg_pngs")]) == 0
+    out = cv2.imread(str(tmp_path / "seg_pngs" / "000003.png"))[:, :, ::-1]
+    assert out.shape == (64, 3 * 64, 3)  # attacked | restored | clean, each above its segmentation
+    clean = cv2.imread(str(episode / "rgb" / "000003.png"))[:, :, ::-1]
+    expected = colorize(predict(load_segnet(seg, torch.device("cpu")), clean.astype(np.float32) / 255, "cpu"))
+    assert np.array_equal(out[:32, 128:], clean) and np.array_equal(out[32:, 128:], expected)
+    assert main([*args, "--seg", str(seg), "--out", str(tmp_path / "no")]) == 2
+    assert "add --side-by-side" in capsys.readouterr().err and not (tmp_path / "no").exists()

@@ -1,0 +1,308 @@
+"""Attack detection: a small model that tells an attacked frame from a clean one.
+
+The paper leaves detection to future work. This detector gives each frame P(attacked) and
+an estimated level (0-4). It is fully convolutional: a 4x4 convolution at stride 4 reads
+every pixel once (16 learned filters over each 4x4 patch, so single noisy pixels and
+one-pixel lines reach it), two stride-2 3x3 convolutions (32 channels) follow, and global
+average, max and min pooling (lines are local peaks, a blank region a flat patch) feed two
+linear heads. About 20 M multiply-adds at 512x256.
+
+`driveguard train-detect` trains it on the train towns with the restorers' own sampling
+(one clean frame in four, else levels 1-4 under the attack profile); `driveguard eval
+--detector RUN` reports its AUROC clean-vs-level for every level and kind of attack, and a
+gated row: a restorer applied only to the frames the detector flags.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+from tqdm import tqdm
+
+from driveguard import checkpoint
+from driveguard.checkpoint import BEST, LAST
+from driveguard.data import RestorationFrames
+from driveguard.degrade import ARTIFACTS, DEFAULT_PROFILE, LEVELS, NOISES, Attack, get_profile, sample_attack
+from driveguard.train import _log_row, batch_indices, cosine_lr, pick_device, stop_if_diverged
+
+LOG = "log.csv"
+THRESHOLD = 0.5  # P(attacked) above which a frame counts as attacked
+
+
+class Detector(nn.Module):
+    """(B, 3, H, W) in [0, 1] -> (B,) logit of "attacked" and (B, 5) level logits."""
+
+    arch = "detector-v1"
+    threshold = THRESHOLD  # the flagging threshold; a trained one comes from its checkpoint
+
+    def __init__(self, width: int = 32) -> None:
+        super().__init__()
+
+        def block(cin: int, cout: int, kernel: int, stride: int) -> list[nn.Module]:
+            pad = (kernel - 1) // 2 if stride < kernel else 0
+            return [nn.Conv2d(cin, cout, kernel, stride, pad, bias=False), nn.BatchNorm2d(cout), nn.ReLU()]
+
+        # 4x4 patches at stride 4 (each pixel read once), then two stride-2 3x3 convolutions
+        self.features = nn.Sequential(
+            *block(3, 16, 4, 4), *block(16, width, 3, 2), *block(width, width, 3, 2)
+        )
+        self.attacked = nn.Linear(3 * width, 1)
+        self.level = nn.Linear(3 * width, len(LEVELS))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        f = self.features(x - 0.5)
+        pooled = torch.cat([f.mean(dim=(2, 3)), f.amax(dim=(2, 3)), f.amin(dim=(2, 3))], dim=1)
+        return self.attacked(pooled)[:, 0], self.level(pooled)
+
+
+@torch.no_grad()
+def predict(model: Detector, frames: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    """P(attacked) (B,) and the estimated level (B,) of a batch of frames (B, 3, H, W)."""
+    logit, levels = model(frames)
+    return torch.sigmoid(logit).cpu().numpy(), levels.argmax(dim=1).cpu().numpy()
+
+
+def auroc(clean: np.ndarray, attacked: np.ndarray) -> float:
+    """Area under the ROC curve of scores that should be higher for attacked frames: the
+    probability that an attacked frame outscores a clean one (ties count half), from ranks."""
+    scores = np.concatenate([clean, attacked])
+    order = scores.argsort(kind="mergesort")
+    ranks = np.empty(len(scores))
+    sorted_scores = scores[order]
+    # average ranks over ties
+    _, first, counts = np.unique(sorted_scores, return_index=True, return_counts=True)
+    for start, n in zip(first, counts):
+        ranks[order[start : start + n]] = start + (n + 1) / 2.0
+    n_clean, n_attacked = len(clean), len(attacked)
+    u = ranks[n_clean:].sum() - n_attacked * (n_attacked + 1) / 2.0
+    return float(u / (n_clean * n_attacked))
+
+
+@dataclass(frozen=True)
+class DetectConfig:
+    """A detector training run. Saved in every checkpoint."""
+
+    data: str
+    out: str
+    steps: int = 3000
+    batch_size: int = 16
+    crop: tuple[int, int] = (256, 128)
+    lr: float = 3e-3
+    warmup: float = 0.05
+    attacks: str = DEFAULT_PROFILE
+    seed: int = 0
+    val_frames: int = 48
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "val_frames"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        get_profile(self.attacks)
+
+
+def _validate(model: Detector, cfg: DetectConfig, device: torch.device) -> dict[str, float]:
+    """Val-town AUROC clean-vs-attacked (levels 1-4 pooled) and level accuracy, whole frames."""
+    model.eval()
+    scores: dict[int, list[float]] = {level: [] for level in LEVELS}
+    hits = total = 0
+    for level in LEVELS:
+        val = RestorationFrames(cfg.data, "val", level=level, seed=cfg.seed + 1, limit=cfg.val_frames,
+                                attacks=cfg.attacks)  # fmt: skip
+        for index in range(min(cfg.val_frames, len(val))):
+            p, est = predict(model, val[index]["degraded"][None].to(device))
+            scores[level].append(float(p[0]))
+            hits += int(est[0] == level)
+            total += 1
+    model.train()
+    attacked = np.concatenate([scores[level] for level in LEVELS[1:]])
+    return {"val_auroc": auroc(np.array(scores[0]), attacked), "val_level_accuracy": hits / max(total, 1)}
+
+
+SINGLE_KIND_SHARE = 0.3  # of attacked training frames: one kind of attack alone (see attack_kinds)
+
+
+def _batch(cleans: list[torch.Tensor], cfg: DetectConfig, step: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Attack a batch of clean crops: one in four stays clean, the rest get a level 1-4 and
+    the profile's own attack or, for SINGLE_KIND_SHARE of them, one kind alone, so that an
+    artifact without noise is seen too. Seeded by (seed, step)."""
+    rng = np.random.default_rng([cfg.seed, step, 11])
+    frames, levels = [], []
+    for clean in cleans:
+        image = clean.numpy().transpose(1, 2, 0)
+        level = 0 if rng.random() < 0.25 else int(rng.integers(1, 5))
+        if level and rng.random() < SINGLE_KIND_SHARE:
+            kinds = attack_kinds(level, cfg.attacks)
+            attack = kinds[str(rng.choice(list(kinds)))]
+        else:
+            attack = sample_attack(level, rng, cfg.attacks)
+        frames.append(torch.from_numpy(attack.apply(image, rng).transpose(2, 0, 1).copy()))
+        levels.append(level)
+    return torch.stack(frames), torch.tensor(levels)
+
+
+def _threshold(model: Detector, cfg: DetectConfig, device: torch.device) -> float:
+    """The P(attacked) above which a frame is flagged: 0.5, or more if needed so that at most
+    1% of the val town's clean frames (whole frames, as evaluated) are flagged."""
+    val = RestorationFrames(
+        cfg.data, "val", level=0, seed=cfg.seed + 1, limit=4 * cfg.val_frames, attacks=cfg.attacks
+    )
+    scores = np.array([predict(model, val[i]["clean"][None].to(device))[0][0] for i in range(len(val))])
+    return float(max(THRESHOLD, np.quantile(scores, 0.99))) if len(scores) else THRESHOLD
+
+
+def train_detector(cfg: DetectConfig, *, progress: bool = True) -> dict[str, Any]:
+    """Train the detector; returns the last validation metrics and images/s."""
+    out, device = Path(cfg.out), pick_device(cfg.device)
+    if (out / LAST).exists():
+        raise FileExistsError(f"{out} already holds a detector run; choose another --out or delete it")
+    torch.manual_seed(cfg.seed)
+    data = RestorationFrames(
+        cfg.data, "train", crop=cfg.crop, augment=True, level=0, seed=cfg.seed, attacks=cfg.attacks
+    )
+    RestorationFrames(cfg.data, "val", limit=1)  # fail now if there is no val split
+    model = Detector().to(device)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
+    steps_per_epoch = max(1, len(data) // cfg.batch_size)
+    metrics: dict[str, Any] = {}
+    best = -math.inf
+    with checkpoint.run_folder(out):
+        bar = tqdm(total=cfg.steps, desc="detector", unit="step", disable=None if progress else True)
+        started, images = time.perf_counter(), 0
+        for step in range(cfg.steps):
+            epoch = step // steps_per_epoch
+            data.set_epoch(epoch)
+            indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
+            x, level = _batch([data[int(i)]["clean"] for i in indices], cfg, step)
+            x, level = x.to(device), level.to(device)
+            for group in optimizer.param_groups:
+                group["lr"] = cosine_lr(cfg.lr, cfg.warmup, step, cfg.steps)
+            logit, level_logits = model(x)
+            loss = F.binary_cross_entropy_with_logits(logit, (level > 0).float()) + 0.5 * F.cross_entropy(
+                level_logits, level
+            )
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            stop_if_diverged(loss.item(), step + 1, out)
+            images += len(indices)
+            bar.update(1)
+            bar.set_postfix(
+                loss=f"{loss.item():.3f}", img_s=f"{images / (time.perf_counter() - started):.1f}"
+            )
+            row: dict[str, Any] = {"step": step + 1, "loss": loss.item()}
+            if (step + 1) % 250 == 0 or step + 1 == cfg.steps:
+                metrics = _validate(model, cfg, device)
+                row.update(metrics)
+                model.eval()
+                metrics["threshold"] = _threshold(model, cfg, device)
+                model.train()
+                state = {
+                    "model": model.state_dict(),
+                    "model_name": "detector",
+                    "threshold": metrics["threshold"],
+                    "arch": Detector.arch,
+                    "step": step + 1,
+                    "config": asdict(cfg),
+                    "attacks": cfg.attacks,
+                    "metrics": metrics,
+                }
+                checkpoint.save(state, out / LAST)
+                if metrics["val_auroc"] > best:
+                    best = metrics["val_auroc"]
+                    checkpoint.save(state, out / BEST)
+            _log_row(out / LOG, row, ["step", "loss", "val_auroc", "val_level_accuracy"])
+        bar.close()
+    metrics["images_per_s"] = images / max(time.perf_counter() - started, 1e-9)
+    return metrics
+
+
+def load_detector(run: str | Path, device: torch.device | str = "cpu") -> Detector:
+    path = checkpoint.find(Path(run), "detector checkpoint", "train one with `driveguard train-detect`")
+    ckpt = checkpoint.load(path, device)
+    if ckpt.get("model_name") != "detector" or ckpt.get("arch") != Detector.arch:
+        raise checkpoint.CheckpointError(
+            f"{path} is not a detector checkpoint (model {ckpt.get('model_name')!r}); "
+            "train one with `driveguard train-detect`"
+        )
+    model = Detector().to(device)
+    model.load_state_dict(ckpt["model"])
+    model.threshold = float(ckpt.get("threshold", THRESHOLD))
+    return model.eval()
+
+
+def attack_kinds(level: int, profile: str) -> dict[str, Attack]:
+    """One attack per kind at `level`: each noise alone, and each artifact alone (its noise at
+    strength 0), under `profile`'s reading of the level."""
+    prof = get_profile(profile)
+    kinds = {noise: Attack(level=level, noises=(noise,), artifact=None, profile=prof) for noise in NOISES}
+    for artifact in ARTIFACTS:
+        kinds[artifact] = Attack(
+            level=level, noises=("gaussian",), artifact=artifact, profile=prof, strength=(0.0,)
+        )
+    return kinds
+
+
+@torch.no_grad()
+def detection_report(
+    model: Detector, data: str, profile: str, *, frames: int = 40, seed: int = 0, device: str = "cpu"
+) -> dict[str, Any]:
+    """AUROC clean-vs-level on the test town: per level for the profile's own attacks, and
+    per level and kind of attack; level accuracy and the clean frames flagged."""
+    clean_set = RestorationFrames(data, "test", level=0, seed=seed, limit=frames, attacks=profile)
+    n = min(frames, len(clean_set))
+    cleans = [clean_set[i]["clean"].numpy().transpose(1, 2, 0) for i in range(n)]
+
+    def scores(images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        x = torch.from_numpy(np.stack([im.transpose(2, 0, 1) for im in images])).to(device)
+        return predict(model, x)
+
+    clean_p, clean_level = scores(cleans)
+    out: dict[str, Any] = {
+        "frames": n,
+        "threshold": model.threshold,
+        "clean_flagged": float((clean_p > model.threshold).mean()),
+        "profile": {},
+        "kinds": {},
+        "level_accuracy": {},
+    }
+    rng = np.random.default_rng([seed, 31])
+    for level in LEVELS[1:]:
+        attacked = RestorationFrames(data, "test", level=level, seed=seed, limit=frames, attacks=profile)
+        images = [attacked[i]["degraded"].numpy().transpose(1, 2, 0) for i in range(n)]
+        p, est = scores(images)
+        out["profile"][level] = auroc(clean_p, p)
+        out["level_accuracy"][level] = float((est == level).mean())
+        out["kinds"][level] = {
+            kind: auroc(clean_p, scores([attack.apply(im, rng) for im in cleans])[0])
+            for kind, attack in attack_kinds(level, profile).items()
+        }
+    out["level_accuracy"][0] = float((clean_level == 0).mean())
+    return out
+
+
+def format_detection(report: dict[str, Any]) -> str:
+    """The detection section of table.md."""
+    kinds = list(next(iter(report["kinds"].values())))
+    lines = [
+        f"## Attack detection ({report['frames']} test frames per level; "
+        f"{100 * report['clean_flagged']:.1f}% of clean frames flagged, "
+        f"at P(attacked) > {report['threshold']:.3f})",
+        "",
+        "AUROC clean vs attacked, for the profile's own attacks and for each kind of attack alone.",
+        "",
+        "| level | profile | " + " | ".join(kinds) + " | level accuracy |",
+        "|---|---|" + "---|" * len(kinds) + "---|",
+    ]
+    for level, value in report["profile"].items():
+        row = " | ".join(f"{report['kinds'][level][k]:.3f}" for k in kinds)
+        lines.append(f"| {level} | {value:.3f} | {row} | {report['level_accuracy'][level]:.2f} |")
+    return "\n".join(lines) + "\n"

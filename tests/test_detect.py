@@ -1,0 +1,90 @@
+"""Attack detection: AUROC by ranks, a detector that learns to tell attacked frames, the gated row."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from driveguard import checkpoint
+from driveguard.cli import main
+from driveguard.detect import DetectConfig, Detector, attack_kinds, auroc, load_detector, train_detector
+from driveguard.evaluate import evaluate
+
+
+def _pairwise_auroc(clean, attacked) -> float:
+    wins = [1.0 if a > c else 0.5 if a == c else 0.0 for c, a in itertools.product(clean, attacked)]
+    return float(np.mean(wins))
+
+
+def test_auroc_is_the_share_of_attacked_frames_that_outscore_clean_ones():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        clean, attacked = rng.integers(0, 6, 7).astype(float), rng.integers(2, 9, 5).astype(float)
+        assert auroc(clean, attacked) == pytest.approx(_pairwise_auroc(clean, attacked))
+    assert auroc(np.zeros(3), np.ones(4)) == 1.0 and auroc(np.ones(3), np.zeros(4)) == 0.0
+
+
+def test_every_kind_of_attack_changes_the_frame_and_only_its_own_way():
+    frame = np.full((32, 64, 3), 0.5, np.float32)
+    rng = np.random.default_rng(0)
+    for kind, attack in attack_kinds(3, "paper").items():
+        out = attack.apply(frame, rng)
+        assert np.abs(out - frame).max() > 0.05, kind
+        if kind in ("hlines", "vlines", "stacked", "blank"):
+            assert (out == frame).mean() > 0.5, kind  # an artifact alone leaves most pixels as they were
+
+
+@pytest.fixture(scope="module")
+def detector_run(tmp_path_factory):
+    from test_train import _tiny_runs
+
+    root = tmp_path_factory.mktemp("detect")
+    data = _tiny_runs(root)
+    cfg = DetectConfig(data=str(data), out=str(root / "det"), steps=250, batch_size=8, crop=(64, 32),
+                       val_frames=3, device="cpu")  # fmt: skip
+    metrics = train_detector(cfg, progress=False)
+    return root, data, metrics
+
+
+def test_the_detector_learns_to_tell_attacked_frames(detector_run):
+    root, _, metrics = detector_run
+    assert metrics["val_auroc"] > 0.9  # moving gradients: noise and lines stand out
+    ckpt = checkpoint.load(root / "det" / "last.pt")
+    assert ckpt["model_name"] == "detector" and ckpt["attacks"] == "paper" and ckpt["step"] == 250
+    assert 0.5 <= ckpt["threshold"] < 1.0 and load_detector(root / "det").threshold == ckpt["threshold"]
+
+
+def test_eval_with_a_detector_adds_gated_rows_and_auroc(detector_run):
+    root, data, _ = detector_run
+    report = evaluate(str(data), [str(root / "stae")], str(root / "seg"), str(root / "results"), frames=3,
+                      device="cpu", detector=str(root / "det"))  # fmt: skip
+    assert report["methods"][-1] == "STAE(SSIM-MSE) gated"
+    gated, clean = report["per_level"]["STAE(SSIM-MSE) gated"][0], report["per_level"]["unguarded"][0]
+    flagged = report["detection"]["clean_flagged"]
+    if flagged == 0:  # no clean frame flagged: the gated row leaves level 0 untouched
+        assert gated["pixel_accuracy"] == clean["pixel_accuracy"] and gated["mse"] == 0
+    assert set(report["detection"]["kinds"][2]) == {"gaussian", "speckle", "salt_pepper", "poisson",
+                                                    "hlines", "vlines", "stacked", "blank"}  # fmt: skip
+    for value in report["detection"]["profile"].values():
+        assert 0.0 <= value <= 1.0
+    table = (root / "results" / "table.md").read_text()
+    assert "## Attack detection" in table and "| STAE(SSIM-MSE) gated |" in table
+    assert json.loads((root / "results" / "results.json").read_text())["detector"] == str(root / "det")
+
+
+def test_a_restorer_checkpoint_is_not_a_detector(detector_run, capsys):
+    root, data, _ = detector_run
+    with pytest.raises(checkpoint.CheckpointError, match="is not a detector checkpoint"):
+        load_detector(root / "stae")
+    args = ["train-detect", "--data", str(data), "--out", str(root / "det"), "--steps", "1", "-q"]
+    assert main(args) == 2
+    assert "already holds a detector run" in capsys.readouterr().err
+
+
+def test_the_detector_runs_at_any_frame_size():
+    logit, levels = Detector().eval()(torch.rand(2, 3, 40, 72))
+    assert logit.shape == (2,) and levels.shape == (2, 5)
