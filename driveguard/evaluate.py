@@ -386,7 +386,8 @@ def findings(report: dict[str, Any]) -> str:
     # 3. STAE is best on every metric
     stae = "STAE(SSIM-MSE)"
     if stae in mean:
-        others = [m for m in report["methods"] if m != stae]
+        # a gated row is STAE itself on fewer frames, not a rival method
+        others = [m for m in report["methods"] if m != stae and not m.endswith(" gated")]
         lost = {k: [m for m in others if not _better(mean[stae][k], mean[m][k], k)] for k in METRICS}
         ok = not any(lost.values())
         detail = "; ".join(f"{k}: behind {', '.join(v)}" for k, v in lost.items() if v) or "best on all"

@@ -73,6 +73,7 @@ def test_eval_with_a_detector_adds_gated_rows_and_auroc(detector_run):
         assert 0.0 <= value <= 1.0
     table = (root / "results" / "table.md").read_text()
     assert "## Attack detection" in table and "| STAE(SSIM-MSE) gated |" in table
+    assert "gated" not in (root / "results" / "findings.md").read_text()  # not a rival of STAE itself
     assert json.loads((root / "results" / "results.json").read_text())["detector"] == str(root / "det")
 
 
