@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Sequence
@@ -12,29 +13,17 @@ from simdata import __version__
 from simdata.cli import positive_int, size_arg, with_defaults_shown
 
 
+def config_from_args(config_class, args: argparse.Namespace):
+    """A run's config dataclass from the parsed flags of the same names (the others keep
+    their defaults), so a field gains a flag by adding the flag alone."""
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(config_class) if hasattr(args, f.name)}
+    return config_class(**given)
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from driveguard.train import TrainConfig, train  # noqa: PLC0415
 
-    cfg = TrainConfig(
-        data=args.data,
-        out=args.out,
-        model=args.model,
-        loss=args.loss,
-        epochs=args.epochs,
-        max_steps=args.max_steps,
-        batch_size=args.batch_size,
-        crop=args.crop,
-        lr=args.lr,
-        schedule=args.schedule,
-        warmup=args.warmup,
-        attacks=args.attacks,
-        seed=args.seed,
-        val_frames=args.val_frames,
-        device=args.device,
-        workers=args.workers,
-        precision=args.precision,
-        cityscapes=args.cityscapes,
-    )
+    cfg = config_from_args(TrainConfig, args)
     metrics = train(cfg, resume=args.resume, progress=not args.quiet)
     if "1" not in metrics:
         return 0  # a non-zero torchrun rank: rank 0 validates and reports
@@ -49,18 +38,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_train_seg(args: argparse.Namespace) -> int:
     from driveguard.segment import SegConfig, train_seg  # noqa: PLC0415
 
-    cfg = SegConfig(
-        data=args.data,
-        out=args.out,
-        epochs=args.epochs,
-        max_steps=args.max_steps,
-        batch_size=args.batch_size,
-        crop=args.crop,
-        lr=args.lr,
-        balance=args.balance,
-        seed=args.seed,
-        device=args.device,
-    )
+    cfg = config_from_args(SegConfig, args)
     metrics = train_seg(cfg, resume=args.resume, progress=not args.quiet)
     print(
         json.dumps(
@@ -96,16 +74,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_train_detect(args: argparse.Namespace) -> int:
     from driveguard.detect import DetectConfig, train_detector  # noqa: PLC0415
 
-    cfg = DetectConfig(
-        data=args.data,
-        out=args.out,
-        steps=args.steps,
-        batch_size=args.batch_size,
-        crop=args.crop,
-        attacks=args.attacks,
-        seed=args.seed,
-        device=args.device,
-    )
+    cfg = config_from_args(DetectConfig, args)
     metrics = train_detector(cfg, progress=not args.quiet)
     print(json.dumps({k: round(v, 4) for k, v in metrics.items()}))
     return 0
