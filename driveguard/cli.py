@@ -210,6 +210,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--balance", type=float, default=0.5, help="class weights (pixel share)^-BALANCE; 0: unweighted"
     )
+    p.add_argument(
+        "--quality",
+        type=float,
+        default=0.5,
+        help="probability of a blur and of a contrast change on each training crop (0: none)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of weights and crops")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")

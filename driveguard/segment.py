@@ -6,7 +6,10 @@ own: a depthwise-separable backbone to 1/8 resolution with dilated convolutions,
 spatial pyramid pooling head (rates 2, 4, 6 and image pooling), DeepLabv3+'s decoder that
 joins the 1/4-resolution features, and bilinear upsampling. It is trained on clean
 train-town frames only, with no downloaded weights: 12 epochs of a warm-up + cosine
-schedule, cross-entropy weighted by (class pixel share)^-0.5 so that rare classes count.
+schedule, cross-entropy weighted by (class pixel share)^-0.5 so that rare classes count,
+and half the crops blurred and half given another contrast (vary_quality), the ordinary
+augmentation a model trained on a large varied dataset has had: without it, the model reads
+any softening of a frame (a restorer's, a filter's) as a change of class.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 from torch import nn
@@ -118,11 +122,13 @@ class SegFrames(TorchDataset):
         seed: int = 0,
         limit: int | None = None,
         cache: bool = False,
+        quality: float = 0.0,
     ) -> None:
         self.dataset, self.items, size = load_split(root, split, limit=limit)
         self.cache = FrameCache(self.dataset, ("rgb", "labels"), enabled=cache)
         check_crop(crop, size)
         self.size, self.crop, self.augment, self.seed, self.epoch = size, crop, augment, seed, 0
+        self.quality = quality
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -142,8 +148,26 @@ class SegFrames(TorchDataset):
             rgb, labels = rgb[y0 : y0 + ch, x0 : x0 + cw], labels[y0 : y0 + ch, x0 : x0 + cw]
             if self.augment and rng.random() < 0.5:
                 rgb, labels = rgb[:, ::-1], labels[:, ::-1]
+            if self.augment and self.quality:
+                rgb = vary_quality(rgb, rng, self.quality)
         x = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float() / 255.0
         return {"rgb": x, "labels": torch.from_numpy(np.ascontiguousarray(labels)).long()}
+
+
+def vary_quality(rgb: np.ndarray, rng: np.random.Generator, p: float) -> np.ndarray:
+    """A camera's ordinary changes of image quality, each with probability p: a Gaussian
+    blur (sigma 0.4-1.5 px, focus and motion) and a change of contrast and brightness
+    (+-20%, +-8% of full scale, exposure). They are not the attacks (no noise, no lines,
+    no blanks); they keep the model from relying on pixel-exact sharpness, as a model
+    trained on a large varied dataset would not."""
+    out = rgb
+    if rng.random() < p:
+        out = cv2.GaussianBlur(np.ascontiguousarray(out), (0, 0), float(rng.uniform(0.4, 1.5)))
+    if rng.random() < p:
+        contrast, shift = rng.uniform(0.8, 1.2), rng.uniform(-0.08, 0.08) * 255
+        mean = out.reshape(-1, 3).mean(axis=0)
+        out = np.clip((out - mean) * contrast + mean + shift, 0, 255).astype(np.uint8)
+    return out
 
 
 @dataclass(frozen=True)
@@ -161,6 +185,8 @@ class SegConfig:
     warmup: float = 0.05
     # class weights: (class pixel share)^-balance; 0 weighs every pixel alike
     balance: float = 0.5
+    # probability of each of vary_quality's changes on a training crop; 0: none
+    quality: float = 0.5
     seed: int = 0
     val_frames: int = 48
     device: str = "auto"
@@ -169,6 +195,8 @@ class SegConfig:
         for name in ("epochs", "batch_size", "val_frames"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.quality <= 1.0:
+            raise ValueError(f"quality is a probability, in [0, 1], got {self.quality}")
 
 
 def class_weights(data: SegFrames, power: float) -> torch.Tensor:
@@ -213,7 +241,9 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     """Train the segmentation model on clean train frames; returns the last val metrics."""
     out, device = Path(cfg.out), pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    data = SegFrames(cfg.data, "train", crop=cfg.crop, augment=True, seed=cfg.seed, cache=True)
+    data = SegFrames(
+        cfg.data, "train", crop=cfg.crop, augment=True, seed=cfg.seed, cache=True, quality=cfg.quality
+    )
     SegFrames(cfg.data, "val")  # fail now if there is no val split
     model = SegNet().to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)

@@ -63,3 +63,27 @@ def test_bad_input_is_named(data, tmp_path, capsys):
     assert "larger than the frames" in capsys.readouterr().err
     with pytest.raises(FileNotFoundError, match="no segmentation checkpoint"):
         load_segnet(tmp_path / "empty", torch.device("cpu"))
+
+
+def test_quality_changes_are_seeded_and_only_under_training(data):
+    from driveguard.segment import SegFrames, vary_quality
+
+    rng_image = np.random.default_rng(0).integers(0, 256, (32, 64, 3), dtype=np.uint8)
+    same = vary_quality(rng_image, np.random.default_rng(5), 1.0)
+    assert np.array_equal(same, vary_quality(rng_image, np.random.default_rng(5), 1.0))
+    assert same.shape == rng_image.shape and same.dtype == np.uint8
+    assert not np.array_equal(same, rng_image)
+    assert np.array_equal(vary_quality(rng_image, np.random.default_rng(5), 0.0), rng_image)
+    # the training crops change; the labels, and the frames of evaluation, do not
+    plain = SegFrames(data, "train", crop=(64, 32), augment=True, seed=1)
+    varied = SegFrames(data, "train", crop=(64, 32), augment=True, seed=1, quality=1.0)
+    a, b = plain[0], varied[0]
+    assert torch.equal(a["labels"], b["labels"]) and not torch.equal(a["rgb"], b["rgb"])
+    assert torch.equal(b["rgb"], varied[0]["rgb"])
+    still = SegFrames(data, "val", quality=1.0)
+    assert torch.equal(still[0]["rgb"], SegFrames(data, "val")[0]["rgb"])
+
+
+def test_a_quality_outside_0_1_is_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"quality is a probability, in \[0, 1\], got 1.5"):
+        SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), quality=1.5)
