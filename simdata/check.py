@@ -279,6 +279,17 @@ def format_report(report: Report) -> str:
     for split, share in report.class_share.items():
         top = sorted(share.items(), key=lambda kv: -kv[1])
         lines.append(f"class pixels ({split}): " + ", ".join(f"{k} {100 * v:.2f}%" for k, v in top))
+    if "train" in report.class_share:
+        held = set(report.class_share["train"])
+        gaps = [
+            f"{split} lacks {', '.join(sorted(held - set(share)))}"
+            for split, share in report.class_share.items()
+            if split != "train" and held - set(share)
+        ]
+        lines.append(
+            f"classes of train ({len(held)}) in every split: "
+            + ("yes" if not gaps else "no, " + "; ".join(gaps))
+        )
     if report.frames:
         lines.append(
             f"frames with a vehicle within {NEAR_VEHICLE_M:.0f} m: "

@@ -16,6 +16,9 @@ import numpy as np
 
 # Vehicle classes that make a lane a road for motor traffic.
 MOTOR_CLASSES = frozenset({"passenger", "delivery", "bus", "truck", "taxi", "coach"})
+# The class of kerbside parking lanes: one that no vehicle type of ours has, so no traffic
+# enters them; parked cars stand on them (simdata.parking).
+PARKING_CLASS = "custom1"
 
 FUNCTIONS = ("normal", "internal", "crossing", "walkingarea")
 
@@ -48,6 +51,11 @@ class Lane:
     def is_driving(self) -> bool:
         """Motor vehicles may use it."""
         return bool(self.allowed & MOTOR_CLASSES)
+
+    @property
+    def is_parking(self) -> bool:
+        """A kerbside lane for parked cars only (the plain generator's parking lanes)."""
+        return self.allowed == {PARKING_CLASS}
 
     @property
     def is_sidewalk(self) -> bool:
@@ -143,6 +151,8 @@ class StopLine:
     # endpoints on the lane's left and right border, (2,) [m]
     left: np.ndarray
     right: np.ndarray
+    # every link leaving the lane is minor (SUMO's "m"): it gives way, so a stop or yield sign fits
+    yields: bool = False
 
     @property
     def centre(self) -> np.ndarray:
@@ -169,23 +179,25 @@ class Network:
             raise ValueError(f"unknown edge function {function!r}; valid: {FUNCTIONS}")
         return [e for e in self.edges.values() if e.function == function]
 
-    def driving_lanes(self) -> list[Lane]:
-        """Lanes of normal edges that motor vehicles use."""
+    def _normal_lanes(self, kind: str) -> list[Lane]:
         return [
             self.lanes[lane]
             for e in self.edges_with("normal")
             for lane in e.lanes
-            if self.lanes[lane].is_driving
+            if getattr(self.lanes[lane], f"is_{kind}")
         ]
+
+    def driving_lanes(self) -> list[Lane]:
+        """Lanes of normal edges that motor vehicles use."""
+        return self._normal_lanes("driving")
+
+    def parking_lanes(self) -> list[Lane]:
+        """Parking lanes of normal edges."""
+        return self._normal_lanes("parking")
 
     def sidewalk_lanes(self) -> list[Lane]:
         """Sidewalk lanes of normal edges."""
-        return [
-            self.lanes[lane]
-            for e in self.edges_with("normal")
-            for lane in e.lanes
-            if self.lanes[lane].is_sidewalk
-        ]
+        return self._normal_lanes("sidewalk")
 
     def road_edges(self) -> list[Edge]:
         """Normal edges with at least one driving lane."""
@@ -307,7 +319,13 @@ def read_network(path: str | Path) -> Network:
             links=tuple(sorted(links, key=lambda link: (link.index, link.from_lane))),
         )
 
-    stop_lines = _stop_lines(lanes, edges, junctions, traffic_lights)
+    states: dict[str, set[str]] = {}
+    for e in net.getEdges():
+        for ln in e.getLanes():
+            for conn in ln.getOutgoing():
+                states.setdefault(ln.getID(), set()).add(conn.getState())
+    minor = {lane for lane, seen in states.items() if seen == {"m"}}
+    stop_lines = _stop_lines(lanes, edges, junctions, traffic_lights, minor)
     xmin, ymin, xmax, ymax = (float(v) for v in net.getBoundary())
     return Network(
         lanes=lanes,
@@ -327,6 +345,7 @@ def _stop_lines(
     edges: dict[str, Edge],
     junctions: dict[str, Junction],
     traffic_lights: dict[str, TrafficLight],
+    minor: set[str] = frozenset(),
 ) -> tuple[StopLine, ...]:
     """A stop line at the end of every driving lane that enters a real junction."""
     control: dict[str, tuple[str, list[int]]] = {}
@@ -361,6 +380,7 @@ def _stop_lines(
                     link_indices=tuple(sorted(set(indices))),
                     left=end + half * left_normal,
                     right=end - half * left_normal,
+                    yields=lane_id in minor,
                 )
             )
     return tuple(out)

@@ -13,7 +13,10 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from simdata.network import PARKING_CLASS
 from simdata.recipe import NetworkRecipe, PlainLayout
+
+PARKING_STREAM = 29  # the seed stream of which street sides get a parking lane
 
 
 @dataclass(frozen=True)
@@ -144,17 +147,36 @@ def plan_streets(network: NetworkRecipe, seed: int) -> tuple[dict, list[Street]]
     return nodes, streets
 
 
+def signalised(streets: list[Street], threshold_kmh: float) -> set[tuple[int, int]]:
+    """The junctions that get traffic lights: 3+ streets meet, and the speed limits of the
+    driving lanes entering add up to at least `threshold_kmh`. This is the rule of SUMO's
+    tls.guess, applied here so that parking lanes (which netconvert would count) do not."""
+    incoming: dict[tuple[int, int], float] = {}
+    streets_at: dict[tuple[int, int], int] = {}
+    for s in streets:
+        kmh = s.lanes * s.speed_mps * 3.6
+        for node, enters in ((s.b, s.oneway in (None, True)), (s.a, s.oneway in (None, False))):
+            streets_at[node] = streets_at.get(node, 0) + 1
+            if enters:
+                incoming[node] = incoming.get(node, 0.0) + kmh
+    return {n for n, count in streets_at.items() if count >= 3 and incoming.get(n, 0.0) >= threshold_kmh}
+
+
 def write_plain(network: NetworkRecipe, seed: int, nodes_file: Path, edges_file: Path) -> None:
     """Write the plain-XML node and edge files that netconvert turns into a network."""
     nodes, streets = plan_streets(network, seed)
     used = {s.a for s in streets} | {s.b for s in streets}
+    lights = signalised(streets, network.tls_threshold_kmh)
     lines = ["<?xml version='1.0' encoding='UTF-8'?>", "<nodes>"]
     for key in sorted(used):
         x, y = nodes[key]
-        lines.append(f'    <node id={quoteattr(_node_id(key))} x="{x:.2f}" y="{y:.2f}"/>')
+        kind = ' type="traffic_light"' if key in lights else ""
+        lines.append(f'    <node id={quoteattr(_node_id(key))} x="{x:.2f}" y="{y:.2f}"{kind}/>')
     lines.append("</nodes>")
     nodes_file.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
+    # parking lanes drawn apart from the streets, so a recipe's parking leaves its streets as they were
+    parking = np.random.default_rng([seed, PARKING_STREAM])
     lines = ["<?xml version='1.0' encoding='UTF-8'?>", "<edges>"]
     for s in streets:
         ends = []
@@ -163,10 +185,19 @@ def write_plain(network: NetworkRecipe, seed: int, nodes_file: Path, edges_file:
         if s.oneway in (None, False):
             ends.append((s.b, s.a))
         for a, b in ends:
-            lines.append(
+            head = (
                 f'    <edge id="{_node_id(a)}_{_node_id(b)}" from="{_node_id(a)}" '
-                f'to="{_node_id(b)}" numLanes="{s.lanes}" speed="{s.speed_mps:.2f}" '
-                f'priority="{s.priority}"/>'
+                f'to="{_node_id(b)}" numLanes="{{lanes}}" speed="{s.speed_mps:.2f}" '
+                f'priority="{s.priority}"'
             )
+            if parking.random() < network.parking_fraction:
+                # lane 0 at the kerb, for parked cars only (SUMO's custom1 class, which no
+                # vehicle type has); netconvert's guessed sidewalk goes outside it
+                lines.append(
+                    head.format(lanes=s.lanes + 1) + f'>\n        <lane index="0" allow="{PARKING_CLASS}" '
+                    f'width="{network.parking_width_m:.2f}"/>\n    </edge>'
+                )
+            else:
+                lines.append(head.format(lanes=s.lanes) + "/>")
     lines.append("</edges>")
     edges_file.write_text("\n".join(lines) + "\n", encoding="utf-8")

@@ -252,6 +252,10 @@ class NetworkRecipe:
     # a junction of 3+ roads gets traffic lights when the speed limits of its incoming
     # lanes add up to at least this [km/h] (SUMO's tls.guess); 0 = every such junction
     tls_threshold_kmh: float = 250.0
+    # share of street sides with a parking lane at the kerb (between the sidewalk and the
+    # driving lanes; only the plain generator draws them), and its width [m]
+    parking_fraction: float = 0.0
+    parking_width_m: float = 2.2
     layout: Any = field(default_factory=GridLayout)
 
     def __post_init__(self) -> None:
@@ -269,6 +273,13 @@ class NetworkRecipe:
             _positive(name, getattr(self, name))
         _non_negative("junction_radius_m", self.junction_radius_m)
         _non_negative("tls_threshold_kmh", self.tls_threshold_kmh)
+        _fraction("parking_fraction", self.parking_fraction)
+        _positive("parking_width_m", self.parking_width_m)
+        if self.parking_fraction > 0 and self.generator != "plain":
+            raise ValueError(
+                f"parking_fraction {self.parking_fraction} needs the plain generator (its streets "
+                f"are ours to draw), not {self.generator!r}; set parking_fraction = 0"
+            )
 
     @property
     def is_highway(self) -> bool:
@@ -301,6 +312,9 @@ class RoadsideRecipe:
     open_lot_fraction: float = 0.1
     # street trees along sidewalks: one every this many metres; 0 = none
     tree_spacing_m: float = 0.0
+    # trees in the parking lanes, in pits between the parked cars: one every this many
+    # metres; 0 = none
+    parking_tree_spacing_m: float = 0.0
     # trees per 1000 m2 of open ground behind the street front
     garden_tree_density: float = 0.0
     # fraction of lot fronts with a hedge, a fence or a wall
@@ -319,7 +333,13 @@ class RoadsideRecipe:
         _range("building_depth_m", self.building_depth_m, low=1.0)
         _range("building_height_m", self.building_height_m, low=2.0)
         _range("building_gap_m", self.building_gap_m)
-        for name in ("setback_m", "tree_spacing_m", "garden_tree_density", "signs_per_km"):
+        for name in (
+            "setback_m",
+            "tree_spacing_m",
+            "parking_tree_spacing_m",
+            "garden_tree_density",
+            "signs_per_km",
+        ):
             _non_negative(name, getattr(self, name))
         _positive("lamp_spacing_m", self.lamp_spacing_m)
         for name in ("open_lot_fraction", "hedge_fraction", "fence_fraction", "wall_fraction"):
@@ -364,6 +384,8 @@ class DemandRecipe:
     # vehicles placed along the car lanes before the warm-up, per km of lane, in the mix of
     # the rates above, so the streets are busy from the first step
     vehicles_per_lane_km: float = 0.0
+    # share of the parking lanes' spaces taken by a parked car (or van)
+    parked_share: float = 0.7
     # how long departures go on [s]; routes are computed for this whole span
     duration_s: float = 1800.0
     # shortest trip, straight-line between start and end edge [m]
@@ -380,6 +402,7 @@ class DemandRecipe:
             raise ValueError(f"duration_s must be at least 60, got {self.duration_s}")
         _non_negative("min_trip_m", self.min_trip_m)
         _non_negative("vehicles_per_lane_km", self.vehicles_per_lane_km)
+        _fraction("parked_share", self.parked_share)
 
 
 @dataclass(frozen=True)

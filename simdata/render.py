@@ -731,7 +731,9 @@ class Renderer:
             kind = v.type if v.type in actors.VEHICLE_KINDS else "passenger"
             shape = (kind, round(v.length_m, 1), round(v.width_m, 1), round(v.height_m, 1))
             iid = self.instance_id(v.id)
-            lamps = (actors.HEADLIGHTS_ON | actors.TAILLIGHTS_ON) if light.night > 0.25 else 0
+            lamps = (
+                (actors.HEADLIGHTS_ON | actors.TAILLIGHTS_ON) if light.night > 0.25 and not v.parked else 0
+            )
             if v.braking:
                 lamps |= actors.TAILLIGHTS_ON
             pose = actors.pose_matrix(*v.center, v.yaw_rad)

@@ -18,6 +18,7 @@ from shapely.strtree import STRtree
 from simdata.geometry import add_box, add_cylinder, add_prism, add_sphere, rect
 from simdata.network import Network
 from simdata.recipe import Recipe
+from simdata.traffic import parking_tree_spots
 from simdata.world import KERB_M, Ground, Parts, SignalHead
 
 FACADE_CELLS = 12  # building cells 0..11 are facades, 12..13 roofs
@@ -249,6 +250,13 @@ def _sign(parts: Parts, x: float, y: float, facing_yaw: float, cell: int) -> Non
         sign.add(pos, np.array([[0, 1, 2], [0, 2, 3]]), nrm, uv, cell_id)
 
 
+def _parking_m(network: Network, edge_id: str) -> float:
+    """Width of the parking lane between an edge's driving lanes and its kerb (0: none)."""
+    return sum(
+        network.lanes[lane].width_m for lane in network.edges[edge_id].lanes if network.lanes[lane].is_parking
+    )
+
+
 def _signals(parts: Parts, network: Network, rng: np.random.Generator) -> list[SignalHead]:
     """A pole on the right of each signalised approach, an arm over its lanes, a head per lane."""
     heads: list[SignalHead] = []
@@ -262,7 +270,7 @@ def _signals(parts: Parts, network: Network, rng: np.random.Generator) -> list[S
         yaw = _yaw(first.shape[-2], first.shape[-1])
         fwd = np.array([math.cos(yaw), math.sin(yaw)])
         right = np.array([fwd[1], -fwd[0]])
-        base = stops[0].right + right * 1.0 - fwd * 1.0
+        base = stops[0].right + right * (1.0 + _parking_m(network, first.edge)) - fwd * 1.0
         x, y = float(base[0]), float(base[1])
         add_cylinder(parts.at("pole", x, y), (x, y, KERB_M), 0.12, SIGNAL_POLE_HEIGHT_M, sections=8)
         far = stops[-1].centre - fwd * 1.0
@@ -300,26 +308,23 @@ def _signals(parts: Parts, network: Network, rng: np.random.Generator) -> list[S
 
 
 def _junction_signs(parts: Parts, network: Network, rng: np.random.Generator) -> None:
-    """Stop or yield signs on the minor approaches of unsignalised junctions."""
+    """Stop or yield signs on the minor approaches (every link giving way) of unsignalised junctions."""
+    rightmost: dict[str, int] = {}
     for stop in network.stop_lines:
         lane = network.lanes[stop.lane]
-        if stop.tls is not None or lane.index != 0:
+        rightmost[lane.edge] = min(rightmost.get(lane.edge, lane.index), lane.index)
+    for stop in network.stop_lines:
+        lane = network.lanes[stop.lane]
+        if stop.tls is not None or lane.index != rightmost[lane.edge]:
             continue
         junction = network.junctions[stop.junction]
-        if not junction.type.startswith("priority") and junction.type != "allway_stop":
+        if not (junction.type == "allway_stop" or (junction.type.startswith("priority") and stop.yields)):
             continue
         edge = network.edges[lane.edge]
-        others = [
-            network.edges[e].priority
-            for e in junction.incoming
-            if e in network.edges and e != edge.id and network.edges[e].function == "normal"
-        ]
-        if junction.type != "allway_stop" and (not others or edge.priority >= max(others)):
-            continue
         yaw = _yaw(lane.shape[-2], lane.shape[-1])
         fwd = np.array([math.cos(yaw), math.sin(yaw)])
         right = np.array([fwd[1], -fwd[0]])
-        p = stop.right + right * 1.2 - fwd * 1.5
+        p = stop.right + right * (1.2 + _parking_m(network, edge.id)) - fwd * 1.5
         cell = SIGN_STOP if junction.type == "allway_stop" or rng.random() < 0.6 else SIGN_YIELD
         _sign(parts, float(p[0]), float(p[1]), yaw + math.pi, cell)
 
@@ -337,7 +342,11 @@ def _speed_signs(parts: Parts, network: Network, recipe: Recipe, rng: np.random.
         yaw = math.atan2(q.y - p.y, q.x - p.x)
         right = np.array([math.sin(yaw), -math.cos(yaw)])
         sidewalk = [ln for ln in lanes if ln.is_sidewalk]
-        offset = lane.width_m / 2.0 + (sidewalk[0].width_m - 0.4 if sidewalk else 0.6)
+        offset = (
+            lane.width_m / 2.0
+            + _parking_m(network, edge.id)
+            + (sidewalk[0].width_m - 0.4 if sidewalk else 0.6)
+        )
         at = np.array([p.x, p.y]) + right * offset
         kmh = min(SIGN_SPEEDS_KMH, key=lambda v: abs(v - lane.speed_mps * 3.6))
         _sign(parts, float(at[0]), float(at[1]), yaw + math.pi, 3 + SIGN_SPEEDS_KMH.index(kmh))
@@ -376,6 +385,19 @@ def build_roadside(parts: Parts, network: Network, ground: Ground, recipe: Recip
                 for x, y, _ in _points_along(line, rs.tree_spacing_m, rs.tree_spacing_m * 0.25):
                     if free(x, y, 1.5):
                         _tree(parts, x, y, rng, scale=0.9)
+    for lane_id, spots in sorted(parking_tree_spots(network, rs.parking_tree_spacing_m).items()):
+        line = LineString(network.lanes[lane_id].shape)
+        for at in spots:
+            p = line.interpolate(at)
+            q = line.interpolate(at + 0.5)
+            # a kerbed pit of paving, and the tree in it
+            add_box(
+                parts.at("sidewalk", p.x, p.y),
+                (p.x, p.y, KERB_M / 2.0),
+                (1.4, 1.4, KERB_M),
+                math.atan2(q.y - p.y, q.x - p.x),
+            )
+            _tree(parts, p.x, p.y, rng, scale=0.8)
     for lot in open_lots:
         n = rng.poisson(rs.garden_tree_density * lot.area / 1000.0 + 0.3)
         minx, miny, maxx, maxy = lot.bounds

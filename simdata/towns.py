@@ -168,6 +168,12 @@ def _common_network_options(net: NetworkRecipe) -> list[str]:
 
 
 def _generated_network_options(net: NetworkRecipe, seed: int) -> list[str]:
+    # plain networks mark their signalised junctions themselves (simdata.plainnet.signalised)
+    guess = (
+        []
+        if net.generator == "plain"
+        else ["--tls.guess", "--tls.guess.threshold", f"{net.tls_threshold_kmh / 3.6:.4f}"]
+    )
     return [
         "--seed",
         str(seed),
@@ -177,10 +183,8 @@ def _generated_network_options(net: NetworkRecipe, seed: int) -> list[str]:
         f"{net.speed_kmh / 3.6:.4f}",
         "--default.lanewidth",
         f"{net.lane_width_m}",
-        # SUMO takes this threshold in m/s
-        "--tls.guess",
-        "--tls.guess.threshold",
-        f"{net.tls_threshold_kmh / 3.6:.4f}",
+        # SUMO takes the threshold in m/s
+        *guess,
         *_common_network_options(net),
     ]
 

@@ -8,6 +8,9 @@ runs: given a new destination before its route ends, and re-routed when stuck.
 A town is populated before its warm-up: vehicles are placed along its car lanes (the
 style's `vehicles_per_lane_km`, in the mix of its demand) with far destinations, so the
 streets are busy from the first step, not only once the fringe's demand has driven in.
+Cars and vans stand on the kerbside parking lanes (the style's `parked_share` of their
+spaces, drawn by the seed); SUMO never sees them, as no traffic may enter those lanes, and
+every snapshot lists them after the moving vehicles, with `parked` set.
 """
 
 from __future__ import annotations
@@ -18,10 +21,11 @@ from pathlib import Path
 from types import TracebackType
 
 import numpy as np
+from shapely.geometry import LineString
 
-from simdata.network import read_network
+from simdata.network import Network, read_network
 from simdata.recipe import VEHICLE_CLASSES, Recipe
-from simdata.towns import NET_FILE, SUMOCFG_FILE, read_town
+from simdata.towns import NET_FILE, SUMOCFG_FILE, VTYPES, read_town
 
 # SUMO's signal bits (TraCI VEH_SIGNAL_*).
 SIGNAL_BLINKER_RIGHT = 1 << 0
@@ -33,6 +37,11 @@ _STUCK_AFTER_S = 20.0
 _ROUTE_LOOKAHEAD = 3  # give a new destination when this few edges remain
 _TOWN_PREFIX = "town."  # the vehicles placed along the lanes at the start
 _TOWN_REROUTE_S = 5.0  # how often they are checked for a new destination
+PARKED_PREFIX = "parked."
+_PARK_CLEAR_M = 6.0  # no car parks this close to either end of a parking lane (junctions, crossings)
+_PARK_GAP_M = (0.6, 2.5)  # bumper to bumper
+_PARKED_VAN_SHARE = 0.15
+_TREE_PIT_M = 1.6  # the length of parking lane a tree pit takes
 
 
 def _import_libsumo():
@@ -69,6 +78,8 @@ class VehicleState:
     speed_mps: float
     # SUMO's signal bit field
     signals: int
+    # standing on a parking lane for the whole run (not in SUMO)
+    parked: bool = False
 
     @property
     def braking(self) -> bool:
@@ -81,6 +92,67 @@ class VehicleState:
     @property
     def blinker_right(self) -> bool:
         return bool(self.signals & SIGNAL_BLINKER_RIGHT)
+
+
+def parking_tree_spots(network: Network, spacing_m: float) -> dict[str, list[float]]:
+    """Where trees stand in pits in the parking lanes (the roadside plants them, parked cars
+    leave them room): lane id -> distances along the lane [m]. None when spacing_m is 0."""
+    if spacing_m <= 0:
+        return {}
+    spots = {}
+    for lane in network.parking_lanes():
+        length = LineString(lane.shape).length
+        at = np.arange(_PARK_CLEAR_M + spacing_m / 2.0, length - _PARK_CLEAR_M, spacing_m)
+        if len(at):
+            spots[lane.id] = [float(s) for s in at]
+    return spots
+
+
+def parked_vehicles(
+    network: Network, share: float, seed: int, trees: dict[str, list[float]] | None = None
+) -> tuple[VehicleState, ...]:
+    """Cars and vans along the network's parking lanes, bumper to bumper with seeded gaps, in
+    `share` of the spaces and clear of the tree pits `trees` (parking_tree_spots); each faces
+    its lane's direction of travel, as the law asks."""
+    rng = np.random.default_rng([seed, 31])
+    trees = trees or {}
+    out = []
+    for lane in sorted(network.parking_lanes(), key=lambda ln: ln.id):
+        line = LineString(lane.shape)
+        pits = trees.get(lane.id, [])
+        at, k = _PARK_CLEAR_M + float(rng.uniform(0.0, _PARK_GAP_M[1])), 0
+        while True:
+            kind = "van" if rng.random() < _PARKED_VAN_SHARE else "passenger"
+            vtype = VTYPES[kind]
+            length, width, height = (float(vtype[key]) for key in ("length", "width", "height"))
+            if at + length > line.length - _PARK_CLEAR_M:
+                break
+            pit = next(
+                (t for t in pits if t - _TREE_PIT_M / 2.0 < at + length and t + _TREE_PIT_M / 2.0 > at), None
+            )
+            if pit is not None:
+                at = pit + _TREE_PIT_M / 2.0 + float(rng.uniform(*_PARK_GAP_M))
+                continue
+            if rng.random() < share:
+                a, b = line.interpolate(at), line.interpolate(at + length)
+                out.append(
+                    VehicleState(
+                        id=f"{PARKED_PREFIX}{lane.id}.{k}",
+                        type=kind,
+                        vclass=vtype["vClass"],
+                        center=((a.x + b.x) / 2.0, (a.y + b.y) / 2.0, height / 2.0),
+                        yaw_rad=math.atan2(b.y - a.y, b.x - a.x),
+                        length_m=length,
+                        width_m=width,
+                        height_m=height,
+                        speed_mps=0.0,
+                        signals=0,
+                        parked=True,
+                    )
+                )
+            at += length + float(rng.uniform(*_PARK_GAP_M))
+            k += 1
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -144,7 +216,8 @@ class Simulation:
             raise RuntimeError(
                 "a Simulation is already running in this process (libsumo allows one); close it first"
             )
-        demand = Recipe.from_dict(info["recipe"]).demand if "recipe" in info else None
+        recipe = Recipe.from_dict(info["recipe"]) if "recipe" in info else None
+        demand = recipe.demand if recipe is not None else None
         if vehicles_per_lane_km is None:
             vehicles_per_lane_km = demand.vehicles_per_lane_km if demand is not None else 0.0
         if vehicles_per_lane_km < 0:
@@ -152,6 +225,16 @@ class Simulation:
         self.town_dir = town_dir
         self.step_length_s = step_length_s
         self.network = read_network(town_dir / NET_FILE)
+        self.parked = (
+            parked_vehicles(
+                self.network,
+                recipe.demand.parked_share,
+                seed,
+                parking_tree_spots(self.network, recipe.roadside.parking_tree_spacing_m),
+            )
+            if recipe is not None
+            else ()
+        )
         self._rng = np.random.default_rng(seed)
         self._sumo = _import_libsumo()
         self._static: dict[str, tuple[str, str, float, float, float]] = {}
@@ -573,7 +656,7 @@ class Simulation:
         self._require_open()
         for vid in self._sumo.simulation.getArrivedIDList():
             self._static.pop(vid, None)
-        vehicles = tuple(self._vehicle(vid) for vid in self._sumo.vehicle.getIDList())
+        vehicles = tuple(self._vehicle(vid) for vid in self._sumo.vehicle.getIDList()) + self.parked
         person = self._sumo.person
         persons = tuple(
             PersonState(

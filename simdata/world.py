@@ -142,8 +142,13 @@ def _closed(geom: shapely.Geometry) -> shapely.Geometry:
 
 
 def plan_ground(network: Network) -> Ground:
-    """Road = driving lanes and junctions; sidewalk = sidewalks and walking areas; the rest is blocks."""
-    road_parts = [strip(lane.shape, lane.width_m) for lane in network.driving_lanes() if len(lane.shape) >= 2]
+    """Road = driving and parking lanes and junctions; sidewalk = sidewalks and walking areas;
+    the rest is blocks."""
+    road_parts = [
+        strip(lane.shape, lane.width_m)
+        for lane in network.driving_lanes() + network.parking_lanes()
+        if len(lane.shape) >= 2
+    ]
     road_parts += [
         Polygon(j.polygon) for j in network.junctions.values() if len(j.polygon) >= 3 and j.type != "dead_end"
     ]
@@ -247,6 +252,11 @@ def build_markings(parts: Parts, network: Network, road: shapely.Geometry) -> No
             if line is not None:
                 for dash in _dashes(line, 3.0, 6.0, 0.12):
                     _paint(parts, dash)
+        if any(network.lanes[lane].is_parking for lane in edge.lanes):
+            # the parking lane's border: a solid line on the right of the driving lanes
+            line = _offset(lanes[0].shape, -lanes[0].width_m / 2.0 + 0.1)
+            if line is not None:
+                _paint(parts, line.buffer(0.06, cap_style="flat"))
         leftmost = lanes[-1]
         two_way = (edge.to_junction, edge.from_junction) in pairs
         # centre line: each direction paints just inside its own left border, giving a double line
