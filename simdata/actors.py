@@ -12,8 +12,9 @@ import math
 from functools import lru_cache
 
 import numpy as np
+from shapely.geometry import Polygon
 
-from simdata.geometry import MeshData, add_box, add_cylinder, add_sphere, transform
+from simdata.geometry import MeshData, add_box, add_cylinder, add_prism, add_sphere, transform
 
 VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "shadow", "rider", "skin")
 TWO_WHEELERS = ("bicycle", "motorcycle")
@@ -96,6 +97,113 @@ def _lights(parts: dict[str, MeshData], length: float, width: float, z: float, s
         add_box(parts["taillight"], (-x, y, z), (LAMP_DEPTH_M, 0.3, size))
 
 
+def _extrude_side(mesh: MeshData, outline: list[tuple[float, float]], width: float) -> None:
+    """A part drawn as its side outline (x forward, z up), extruded across `width`, centred."""
+    piece = MeshData()
+    add_prism(
+        piece,
+        Polygon(outline),
+        -width / 2.0,
+        width / 2.0,
+        side_u_m=1.0,
+        side_v_m=1.0,
+        top_uv_m=1.0,
+        bottom=True,
+    )
+    # the prism's z becomes the vehicle's y (a rotation, so the faces keep facing out)
+    rot = np.eye(4)
+    rot[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+    mesh.extend(transform(piece, rot))
+
+
+def _arch(
+    x: float, z_centre: float, radius: float, z_sill: float, steps: int = 7
+) -> list[tuple[float, float]]:
+    """The bottom edge of a body, going forward, over a wheel centred at (x, z_centre)."""
+    points = [(x - radius, z_sill)]
+    for t in np.linspace(math.pi, 0.0, steps):
+        points.append((x + radius * math.cos(t), z_centre + radius * math.sin(t)))
+    points.append((x + radius, z_sill))
+    return points
+
+
+def _car_body(parts: dict[str, MeshData], kind: str, L: float, W: float, H: float) -> None:
+    """A car or van as CARLA-like low-poly side profiles: body with a bonnet, wheel arches and
+    a boot (car) or a cargo box (van), a glasshouse with a windscreen and rear window, pillars,
+    a roof, mirrors, wheels under the arches and lamps; all inside the L x W x H box."""
+    van = kind == "van"
+    bottom, top = -H / 2.0, H / 2.0
+    wheel_r = 0.34 if van else 0.32
+    axle = 0.35 * L
+    sill = bottom + (0.26 if van else 0.2)
+    centre_z = bottom + wheel_r
+    arch_r = wheel_r + 0.05
+    nose = bottom + (0.85 if van else 0.62)  # top of the front face
+    belt = bottom + (1.15 if van else 0.86)  # where the windows begin
+    bonnet = 0.75 if van else 1.15  # nose to windscreen base
+    x_screen = L / 2.0 - bonnet
+    x_roof_front = x_screen - (0.55 if van else 0.75)
+    body_w = W - 0.1  # mirrors reach the box's sides
+    bottom_edge = [(-L / 2.0 + 0.06, sill)]
+    bottom_edge += _arch(-axle, centre_z, arch_r, sill) + _arch(axle, centre_z, arch_r, sill)
+    front = [(L / 2.0 - 0.06, sill), (L / 2.0, sill + 0.1), (L / 2.0, nose - 0.05), (L / 2.0 - 0.15, nose)]
+    if van:
+        # cargo box to the roof: bonnet, windscreen line, flat roof, upright back
+        upper = [
+            (x_screen, belt),
+            (x_roof_front, top - 0.02),
+            (-L / 2.0 + 0.03, top - 0.02),
+            (-L / 2.0, top - 0.1),
+        ]
+        rear = [(-L / 2.0, sill + 0.1)]
+    else:
+        x_rear = -L / 2.0 + 0.55  # base of the rear window; the boot lies behind it
+        upper = [(x_screen, belt), (x_rear, belt), (-L / 2.0 + 0.05, belt - 0.04), (-L / 2.0, belt - 0.12)]
+        rear = [(-L / 2.0, sill + 0.12)]
+    _extrude_side(parts["body"], bottom_edge + front + upper + rear, body_w)
+    if van:
+        # windscreen and cab side windows, standing 1 cm proud of the body
+        glass = [
+            (x_screen + 0.02, belt),
+            (x_roof_front + 0.02, top - 0.1),
+            (x_roof_front - 0.9, top - 0.1),
+            (x_roof_front - 0.9, belt),
+        ]
+        _extrude_side(parts["glass"], glass, body_w + 0.02)
+        pillar_xs = [x_roof_front - 0.95]
+    else:
+        x_roof_back = -L / 2.0 + 1.2
+        roof = top - 0.05
+        glass = [(x_screen, belt), (x_roof_front, roof), (x_roof_back, roof), (x_rear, belt)]
+        _extrude_side(parts["glass"], glass, body_w - 0.12)
+        # the roof panel and the pillars between the windows, in paint
+        add_box(
+            parts["body"],
+            ((x_roof_front + x_roof_back) / 2.0, 0.0, top - 0.03),
+            (x_roof_front - x_roof_back + 0.08, body_w - 0.1, 0.06),
+        )
+        pillar_xs = [(x_roof_front + x_roof_back) / 2.0 - 0.1]
+    for x in pillar_xs:
+        add_box(
+            parts["body"],
+            (x, 0.0, (belt + top) / 2.0 - 0.03),
+            (0.1, body_w - 0.08 if not van else body_w + 0.04, top - belt - 0.06),
+        )
+    for side in (-1, 1):  # wing mirrors at the windscreen's foot
+        add_box(parts["body"], (x_screen - 0.15, side * (W / 2.0 - 0.06), belt + 0.08), (0.12, 0.12, 0.1))
+        for x in (axle, -axle):
+            _wheel(parts["tyre"], x, side * (body_w / 2.0 - 0.13), centre_z, wheel_r, 0.22)
+    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
+    for side in (-1, 1):
+        y = side * (body_w / 2.0 - 0.25)
+        add_box(parts["headlight"], (L / 2.0 - 0.02, y, nose - 0.14), (LAMP_DEPTH_M, 0.32, 0.14))
+        add_box(
+            parts["taillight"],
+            (-L / 2.0 - 0.005 + LAMP_DEPTH_M / 2.0, y, (belt - 0.25) if not van else belt - 0.3),
+            (LAMP_DEPTH_M, 0.26, 0.16),
+        )
+
+
 @lru_cache(maxsize=64)
 def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -> dict[str, MeshData]:
     """The parts of a vehicle of `kind` (one of VEHICLE_KINDS; any other SUMO type is drawn
@@ -103,61 +211,44 @@ def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -
     if kind in TWO_WHEELERS:
         return _two_wheeler(kind, length_m, width_m, height_m)
     parts = {name: MeshData() for name in VEHICLE_PARTS}
-    # L: the body's length, inside the box (its lamps and tyres stay inside too)
+    if kind not in ("bus", "truck"):
+        _car_body(
+            parts, "van" if kind == "van" else "passenger", length_m - 2.0 * BODY_INSET_M, width_m, height_m
+        )
+        return parts
+    # a bus or a truck. L: the body's length, inside the box (its lamps and tyres stay inside too)
     L, W, H = length_m - 2.0 * BODY_INSET_M, width_m, height_m
-    bottom = -H / 2.0
-    wheel_r = 0.32 if kind in ("passenger", "van") else 0.48
-    clearance = 0.18 if kind == "passenger" else 0.3
+    bottom, body_top = -H / 2.0, H / 2.0
+    wheel_r, clearance = 0.48, 0.3
     axle = 0.36 * L if kind != "bus" else 0.32 * L
     for x in (axle, -axle):
         for side in (-1, 1):
             _wheel(parts["tyre"], x, side * (W / 2.0 - 0.12), bottom + wheel_r, wheel_r, 0.24)
     # a dark contact shadow under the body, inside the vehicle's own box (so its label is right)
     add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
-    if kind in ("bus", "truck"):
-        body_top = bottom + H
-        if kind == "bus":
-            add_box(
-                parts["body"],
-                (0.0, 0.0, bottom + clearance + (H - clearance) * 0.3),
-                (L, W, (H - clearance) * 0.6),
-            )
-            band = bottom + clearance + (H - clearance) * 0.72
-            add_box(parts["glass"], (0.0, 0.0, band), (L - 0.1, W - 0.04, (H - clearance) * 0.24))
-            add_box(parts["body"], (0.0, 0.0, body_top - 0.08), (L, W, 0.16))
-        else:
-            cab = 2.2
-            add_box(
-                parts["body"],
-                (L / 2.0 - cab / 2.0, 0.0, bottom + clearance + (H * 0.75 - clearance) / 2),
-                (cab, W, H * 0.75 - clearance),
-            )
-            add_box(parts["glass"], (L / 2.0 - 0.02, 0.0, bottom + H * 0.6), (0.05, W - 0.3, H * 0.2))
-            add_box(
-                parts["body"],
-                (-cab / 2.0 - 0.1, 0.0, bottom + clearance + 0.2 + (H - clearance - 0.2) / 2),
-                (L - cab - 0.2, W, H - clearance - 0.2),
-            )
-        _lights(parts, L, W, bottom + clearance + 0.35, 0.22)
-        return parts
-    lower = 0.5 if kind == "passenger" else 0.55
-    z_lower = bottom + clearance
-    h_lower = (H - clearance) * lower
-    add_box(parts["body"], (0.0, 0.0, z_lower + h_lower / 2.0), (L, W, h_lower))
-    cabin_len = 0.52 * L if kind == "passenger" else 0.82 * L
-    cabin_x = -0.06 * L if kind == "passenger" else -0.08 * L
-    h_cabin = H - clearance - h_lower
-    add_box(
-        parts["glass"],
-        (cabin_x, 0.0, z_lower + h_lower + h_cabin * 0.45),
-        (cabin_len, W * 0.9, h_cabin * 0.9),
-    )
-    add_box(
-        parts["body"],
-        (cabin_x, 0.0, z_lower + h_lower + h_cabin * 0.95),
-        (cabin_len * 0.92, W * 0.86, h_cabin * 0.1),
-    )
-    _lights(parts, L, W, z_lower + h_lower * 0.7)
+    if kind == "bus":
+        add_box(
+            parts["body"],
+            (0.0, 0.0, bottom + clearance + (H - clearance) * 0.3),
+            (L, W, (H - clearance) * 0.6),
+        )
+        band = bottom + clearance + (H - clearance) * 0.72
+        add_box(parts["glass"], (0.0, 0.0, band), (L - 0.1, W - 0.04, (H - clearance) * 0.24))
+        add_box(parts["body"], (0.0, 0.0, body_top - 0.08), (L, W, 0.16))
+    else:
+        cab = 2.2
+        add_box(
+            parts["body"],
+            (L / 2.0 - cab / 2.0, 0.0, bottom + clearance + (H * 0.75 - clearance) / 2),
+            (cab, W, H * 0.75 - clearance),
+        )
+        add_box(parts["glass"], (L / 2.0 - 0.02, 0.0, bottom + H * 0.6), (0.05, W - 0.3, H * 0.2))
+        add_box(
+            parts["body"],
+            (-cab / 2.0 - 0.1, 0.0, bottom + clearance + 0.2 + (H - clearance - 0.2) / 2),
+            (L - cab - 0.2, W, H - clearance - 0.2),
+        )
+    _lights(parts, L, W, bottom + clearance + 0.35, 0.22)
     return parts
 
 

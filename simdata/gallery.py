@@ -106,8 +106,14 @@ def render_actors(town_dir: Path, out_path: Path, *, size: tuple[int, int] = (25
         spec = VTYPES[kind]
         length, width, height = (float(spec[a]) for a in ("length", "width", "height"))
         ahead = max(4.0, 1.2 * length)
+        # a light paint, so the body's shape shows
+        vid = next(
+            f"{kind}.{k}.{n}"
+            for n in range(100)
+            if actors.PAINTS[actors.paint_index(f"{kind}.{k}.{n}")].mean() > 0.4
+        )
         vehicle = VehicleState(
-            id=f"{kind}.{k}",
+            id=vid,
             type=kind,
             vclass=spec["vClass"],
             center=(x + ahead * fwd[0] + 1.0 * left[0], y + ahead * fwd[1] + 1.0 * left[1], height / 2.0),

@@ -110,7 +110,8 @@ def test_one_draw_per_shape_and_each_vehicle_wears_its_own_paint(towns_dir):
     with Renderer(world, atlas, camera) as renderer:
         frame = renderer.render(_snap(cars), camera.pose(x, y, yaw), lighting(preset("ClearNoon")))
         assert len(renderer._vehicle_groups) == 1  # both in one instanced draw
-    light, dark = (frame.rgb[frame.instances == k].astype(float).mean() for k in (1, 2))
+    instance = {a.id: a.instance for a in frame.actors}
+    light, dark = (frame.rgb[frame.instances == instance[i]].astype(float).mean() for i in ids)
     assert light > dark + 30
 
 
@@ -131,3 +132,18 @@ def test_simdata_actors_draws_each_road_user(towns_dir, tmp_path):
         view = labels[:, 96 * k : 96 * (k + 1)].reshape(-1, 3)
         cls = "Pedestrian" if k == len(ACTOR_LINEUP) else "Vehicles"
         assert (view == classes.PALETTE[classes.ID[cls]]).all(axis=1).sum() > 20, (k, cls)
+
+
+def test_check_names_the_classes_a_split_lacks():
+    from simdata.check import Report, format_report
+
+    report = Report(
+        class_share={
+            "train": {"Road": 0.5, "Vegetation": 0.3, "Vehicles": 0.2},
+            "val": {"Road": 0.6, "Vegetation": 0.2, "Vehicles": 0.2},
+            "test": {"Road": 0.9, "Vehicles": 0.1},
+        }
+    )
+    assert "classes of train (3) in every split: no, test lacks Vegetation" in format_report(report)
+    report.class_share["test"]["Vegetation"] = 1e-6
+    assert "classes of train (3) in every split: yes" in format_report(report)
