@@ -50,6 +50,8 @@ class Report:
 
 
 ACTOR_CLASSES = ("Vehicles", "Pedestrian")
+# the lines of format_report about the streets, which the view page repeats
+STREET_LINES = ("classes of train", "frames with a vehicle", "episodes:", "vehicle types")
 NEAR_VEHICLE_M = 50.0
 TURN_DEG = 60.0  # an episode turns when the ego's heading spans more than this
 MOVING_MPS = 3.0  # ... and is moving at frame 0 above this speed

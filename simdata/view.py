@@ -11,7 +11,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from simdata.check import Report, check_dataset
+from simdata.check import STREET_LINES, Report, check_dataset, format_report
 from simdata.dataset import SPLITS, TOWNS_DIR, Dataset, EpisodeRef
 from simdata.gallery import panel
 from simdata.video import VideoWriter
@@ -178,6 +178,12 @@ def write_page(root: Path, report: Report, videos: dict[str, str], path: Path) -
             + "</tr>"
         )
     parts.append("</table>")
+    # the street figures of `simdata check`: classes in every split, near vehicles, the drive, types
+    parts.extend(
+        f"<p>{html.escape(line)}</p>"
+        for line in format_report(report).splitlines()
+        if line.startswith(STREET_LINES)
+    )
     for town in dataset.towns:
         episodes = dataset.episodes(town=town)
         split = info.split_of(town)

@@ -412,6 +412,7 @@ def test_view_writes_a_page_with_an_h264_video_per_episode(reference, tmp_path):
     written = view(out)
     page = written["page"].read_text()
     assert "town01" in page and "town02" in page and page.count("<svg") == 4 and "data:image/png" in page
+    assert "<p>classes of train (" in page and "<p>frames with a vehicle within 50 m: " in page
     videos = {k: p for k, p in written.items() if k != "page"}
     assert sorted(videos) == [e.key for e in Dataset(out).episodes()]  # every episode, not one per town
     for path in videos.values():
