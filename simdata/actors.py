@@ -170,7 +170,7 @@ def _car_body(parts: dict[str, MeshData], kind: str, L: float, W: float, H: floa
             (x_roof_front - 0.9, belt),
         ]
         _extrude_side(parts["glass"], glass, body_w + 0.02)
-        pillar_xs = [x_roof_front - 0.95]
+        pillar_x, pillar_w = x_roof_front - 0.95, body_w + 0.04
     else:
         x_roof_back = -L / 2.0 + 1.2
         roof = top - 0.05
@@ -182,13 +182,8 @@ def _car_body(parts: dict[str, MeshData], kind: str, L: float, W: float, H: floa
             ((x_roof_front + x_roof_back) / 2.0, 0.0, top - 0.03),
             (x_roof_front - x_roof_back + 0.08, body_w - 0.1, 0.06),
         )
-        pillar_xs = [(x_roof_front + x_roof_back) / 2.0 - 0.1]
-    for x in pillar_xs:
-        add_box(
-            parts["body"],
-            (x, 0.0, (belt + top) / 2.0 - 0.03),
-            (0.1, body_w - 0.08 if not van else body_w + 0.04, top - belt - 0.06),
-        )
+        pillar_x, pillar_w = (x_roof_front + x_roof_back) / 2.0 - 0.1, body_w - 0.08
+    add_box(parts["body"], (pillar_x, 0.0, (belt + top) / 2.0 - 0.03), (0.1, pillar_w, top - belt - 0.06))
     for side in (-1, 1):  # wing mirrors at the windscreen's foot
         add_box(parts["body"], (x_screen - 0.15, side * (W / 2.0 - 0.06), belt + 0.08), (0.12, 0.12, 0.1))
         for x in (axle, -axle):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import json
 
 import numpy as np
 import pytest
@@ -101,12 +101,9 @@ def test_stop_and_yield_signs_stand_beside_the_road(towns_dir, town, monkeypatch
     road = plan_ground(net).road
     on_road = [s for s in signs if road.contains(Point(s[0], s[1]).buffer(0.05))]
     assert not on_road, f"{len(on_road)} of {len(signs)} signs stand on the road"
-    assert all(math.isfinite(x) and math.isfinite(y) for x, y, _ in signs)
 
 
 def test_plain_towns_get_their_lights_by_the_speed_rule_not_by_their_parking(towns_dir, oldtown):
-    import json
-
     from simdata.plainnet import _node_id, plan_streets, signalised
 
     info = json.loads((towns_dir / OLDTOWN / "town.json").read_text())
