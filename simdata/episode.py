@@ -242,7 +242,7 @@ def record_episode(
             # (the last two are let go after EGO_WAIT_S, moving is not, for another EGO_WAIT_S)
             reach_m = EGO_START_SPEED_MPS * config.frames / config.fps
             for step in range(int(2 * EGO_WAIT_S * config.fps)):
-                moving = sim.snapshot().ego.speed_mps > EGO_START_SPEED_MPS
+                moving = sim.ego_speed_mps() > EGO_START_SPEED_MPS
                 if moving and (
                     step >= EGO_WAIT_S * config.fps
                     or (sim.ego_to_junction_m() < reach_m and sim.ego_leader_m() is not None)

@@ -536,6 +536,10 @@ class Simulation:
         ego = self._require_ego()
         self._sumo.vehicle.setSpeed(ego, max(0.0, float(speed_mps)))
 
+    def ego_speed_mps(self) -> float:
+        """The ego's speed, read without taking a whole snapshot."""
+        return float(self._sumo.vehicle.getSpeed(self._require_ego()))
+
     def ego_leader_m(self, within_m: float = 50.0) -> float | None:
         """The gap [m] to the vehicle the ego follows, if one drives ahead within `within_m`."""
         leader = self._sumo.vehicle.getLeader(self._require_ego(), within_m)

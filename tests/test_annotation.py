@@ -45,7 +45,8 @@ def test_every_actor_pixel_is_an_annotated_actor_in_all_five_styles(towns_dir, t
     """200 frames, 40 in each SUMO style, at the dataset's 512x256."""
     frames = vehicles = people = 0
     for town in ("town01", "town02", "town03", "town04", "town05"):
-        config = RecordConfig(frames=40, weather="ClearNoon", seed=3, warmup_s=60.0)
+        # the towns are populated from their first step, so a short warm-up shows full streets
+        config = RecordConfig(frames=40, weather="ClearNoon", seed=3, warmup_s=10.0)
         episode = record_episode(towns_dir / town, tmp_path / town, config)
         lines = [json.loads(line) for line in (episode / FRAMES_JSONL).read_text().splitlines()]
         for index, meta in enumerate(lines):
@@ -138,9 +139,10 @@ def test_lights_and_weather_change_rgb_only_in_the_renderer(towns_dir):
 
 def test_recorded_weather_presets_differ_in_rgb_and_weather_only(towns_dir, tmp_path):
     episodes = {}
+    world = load_world(towns_dir / "town01")  # built once: the static world does not depend on the weather
     for name in ("ClearNoon", "ClearNight", "HardRainNight", "FogSunset", "dynamic"):
-        config = RecordConfig(frames=12, width=256, height=128, weather=name, seed=2, warmup_s=60.0)
-        episodes[name] = record_episode(towns_dir / "town01", tmp_path / name, config)
+        config = RecordConfig(frames=12, width=256, height=128, weather=name, seed=2, warmup_s=10.0)
+        episodes[name] = record_episode(towns_dir / "town01", tmp_path / name, config, world=world)
 
     def content(episode):
         lines = [json.loads(line) for line in (episode / FRAMES_JSONL).read_text().splitlines()]

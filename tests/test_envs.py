@@ -92,13 +92,13 @@ def test_meta_actions_drive_the_sumo_ego(town_env):
     assert speeds["FASTER"] > speeds["SLOWER"] + 2.0
 
 
-def _rss_growth_mb(env) -> float:
-    """RSS growth over resets 10..99 (each followed by a step), after 10 resets to settle caches."""
+def _rss_growth_mb(env, resets: int) -> float:
+    """RSS growth over resets 10..resets-1 (each followed by a step), after 10 resets to settle caches."""
     try:
         for seed in range(10):
             env.reset(seed=seed)
         before = _rss_mb()
-        for seed in range(10, 100):
+        for seed in range(10, resets):
             env.reset(seed=seed)
             env.step(ACTIONS_BY_NAME["IDLE"])
         return _rss_mb() - before
@@ -106,13 +106,15 @@ def _rss_growth_mb(env) -> float:
         env.close()
 
 
-def test_a_hundred_resets_keep_memory_flat(towns_dir):
+@pytest.mark.parametrize("resets", [40, pytest.param(100, marks=pytest.mark.slow)])
+def test_resets_keep_memory_flat(towns_dir, resets):
+    limit = 40.0 * (resets - 10) / 90  # 40 MB over 90 resets: far below one world or one GL context
     town = gym.make("simdata/Town-v0", town=towns_dir / "town05", size=SIZE, warmup_s=0.0)
-    grown = _rss_growth_mb(town)
-    assert grown < 40.0, f"Town-v0: RSS grew {grown:.1f} MB over 90 resets"
+    grown = _rss_growth_mb(town, resets)
+    assert grown < limit, f"Town-v0: RSS grew {grown:.1f} MB over {resets - 10} resets"
     highway = gym.make("simdata/Highway3D-v0", config=SMALL_HIGHWAY, size=SIZE)
-    grown = _rss_growth_mb(highway)
-    assert grown < 40.0, f"Highway3D-v0: RSS grew {grown:.1f} MB over 90 resets"
+    grown = _rss_growth_mb(highway, resets)
+    assert grown < limit, f"Highway3D-v0: RSS grew {grown:.1f} MB over {resets - 10} resets"
 
 
 def test_close_releases_the_simulation_for_the_next_env(towns_dir):
