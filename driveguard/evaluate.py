@@ -28,7 +28,7 @@ from driveguard.filters import FILTERS, choose_parameters, get_filter
 from driveguard.metrics import Confusion, image_metrics, relative_drop
 from driveguard.segment import load_segnet, predict
 from driveguard.train import pick_device
-from simdata.classes import colorize
+from simdata.classes import CLASSES, colorize
 
 LEVELS = (0, 1, 2, 3, 4)
 METRICS = ("mse", "psnr", "ssim", "pixel_accuracy", "miou")
@@ -127,6 +127,9 @@ def evaluate(
             data, "test", temporal=True, level=level, seed=seed, limit=frames, attacks=profile
         )
         sums = {m: {"mse": 0.0, "psnr": 0.0, "ssim": 0.0} for m in methods}
+        # an unchanged frame's PSNR is infinite: the mean counts it as 100 dB, and the table gives
+        # the mean over the other frames with the number of unchanged ones
+        finite = {m: [0.0, 0] for m in methods}
         confusion = {m: Confusion() for m in methods}
         n = min(frames, len(test))
         for index in range(n):
@@ -146,14 +149,24 @@ def evaluate(
                 m = image_metrics(img.astype(np.float32), clean)
                 for k in ("mse", "psnr", "ssim"):
                     sums[name][k] += m[k] if np.isfinite(m[k]) else 100.0
+                if np.isfinite(m["psnr"]):
+                    finite[name][0] += m["psnr"]
+                    finite[name][1] += 1
                 confusion[name].add(truth, predict(segnet, img, dev))
             if index == 0:
                 grid_rows.append(_grid_row(f"level {level}", clean, outputs, segnet, dev, shown))
             bar.update(1)
         for name in methods:
             results[name][level] = {k: v / n for k, v in sums[name].items()}
+            total, count = finite[name]
+            results[name][level]["frames"] = n
+            results[name][level]["unchanged_frames"] = n - count
+            results[name][level]["psnr_changed"] = total / count if count else None
             results[name][level]["pixel_accuracy"] = confusion[name].pixel_accuracy()
             results[name][level]["miou"] = confusion[name].mean_iou()
+            results[name][level]["class_iou"] = {
+                CLASSES[c].name: v for c, v in confusion[name].iou().items()
+            }
     bar.close()
     grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed, profile))
     summary = {
@@ -277,8 +290,14 @@ def label(method: str, report: dict[str, Any]) -> str:
     return f"{method} ({values})"
 
 
-def _psnr(value: float, mse: float) -> str:
-    return "∞" if mse == 0 else f"{value:.2f}"
+def _psnr(r: dict[str, Any]) -> str:
+    """A level's PSNR: ∞ when every frame is unchanged; with some unchanged, the mean over the others."""
+    unchanged = r.get("unchanged_frames", 0)
+    if r["mse"] == 0 or (unchanged and r.get("psnr_changed") is None):
+        return "∞"
+    if unchanged:
+        return f"{r['psnr_changed']:.2f} ({unchanged} of {r['frames']} frames unchanged: ∞)"
+    return f"{r['psnr']:.2f}"
 
 
 def _table(report: dict[str, Any]) -> str:
@@ -291,7 +310,9 @@ def _table(report: dict[str, Any]) -> str:
         "",
         "The paper's own Table 2 figures (its CS & CL data, its models) stand beside ours for reference. "
         "Filters are named with the parameters chosen on the val town. PSNR ∞: the frame is unchanged "
-        "(the unguarded clean frame); results.json stores it as 100 dB.",
+        "(the unguarded clean frame, or a gated row's unflagged frame). Where some frames of a level are "
+        "unchanged, its PSNR is the mean over the others; the means over levels 1-4 and results.json's "
+        "`psnr` count an unchanged frame as 100 dB (`psnr_changed` and `unchanged_frames` beside it).",
         "",
         "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU | mIoU drop from clean "
         "| paper MSE | paper PSNR | paper SSIM | paper pixel accuracy | paper IoU |",
@@ -321,12 +342,35 @@ def _table(report: dict[str, Any]) -> str:
         for m in report["methods"]:
             r = report["per_level"][m][level]
             lines.append(
-                f"| {label(m, report)} | {r['mse']:.4f} | {_psnr(r['psnr'], r['mse'])} | {r['ssim']:.4f} | "
+                f"| {label(m, report)} | {r['mse']:.4f} | {_psnr(r)} | {r['ssim']:.4f} | "
                 f"{r['pixel_accuracy']:.4f} | {r['miou']:.4f} |"
             )
+    lines += ["", *_class_iou_table(report)]
     if "detection" in report:
         lines += ["", format_detection(report["detection"])]
     return "\n".join(lines) + "\n"
+
+
+ROAD_USERS = ("Vehicles", "Pedestrian")
+
+
+def _class_iou_table(report: dict[str, Any]) -> list[str]:
+    """IoU of the road users per level: what a driving system most needs to see."""
+    lines = [
+        f"## IoU of {' and '.join(ROAD_USERS)}",
+        "",
+        f"Per level, {' / '.join(ROAD_USERS)} (– where the test frames hold no pixel of the class).",
+        "",
+        "| method | " + " | ".join(f"level {lv}" for lv in LEVELS) + " |",
+        "|---|" + "---|" * len(LEVELS),
+    ]
+    for m in report["methods"]:
+        cells = []
+        for lv in LEVELS:
+            iou = report["per_level"][m][lv].get("class_iou", {})
+            cells.append(" / ".join(f"{iou[c]:.3f}" if c in iou else "–" for c in ROAD_USERS))
+        lines.append(f"| {label(m, report)} | " + " | ".join(cells) + " |")
+    return lines
 
 
 # lower is better for MSE only

@@ -18,6 +18,16 @@ PANELS = (
 )
 
 
+def _value(metrics: dict, key: str) -> float:
+    """A point of the plot; unchanged frames (infinite PSNR) are left out of a PSNR point."""
+    value = metrics[key]
+    if key == "psnr" and metrics.get("unchanged_frames"):
+        value = metrics.get("psnr_changed")
+    if value is None or (key == "psnr" and value >= 100.0) or (key == "mse" and value <= 0):
+        return float("nan")
+    return value
+
+
 def plot_levels(results: dict[str, dict[int, dict[str, float]]], levels, path: Path) -> None:
     """Each metric against the attack level, one line per method (the paper's Fig. of segmentation)."""
     fig, axes = plt.subplots(1, len(PANELS), figsize=(3.6 * len(PANELS), 3.4), constrained_layout=True)
@@ -26,11 +36,7 @@ def plot_levels(results: dict[str, dict[int, dict[str, float]]], levels, path: P
             # the classic filters dashed, the trained models solid and thicker
             learned = "(" in method
             # a perfect frame has infinite PSNR (the table caps it at 100 dB): leave it out
-            values = [per_level[lv][key] for lv in levels]
-            values = [
-                float("nan") if (key == "psnr" and v >= 100.0) or (key == "mse" and v <= 0) else v
-                for v in values
-            ]
+            values = [_value(per_level[lv], key) for lv in levels]
             ax.plot(
                 list(levels),
                 values,

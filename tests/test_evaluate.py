@@ -65,6 +65,13 @@ def test_eval_writes_the_table_json_csv_and_grid(runs):
     row = next(line for line in table.splitlines() if line.startswith("| median (ksize="))
     level0 = table[table.index("## Level 0") :]
     assert "| unguarded | 0.0000 | ∞ | 1.0000 |" in level0
+    # per-class IoU: the classes of the test frames, whose mean is the mIoU; the road users' table
+    for method in report["methods"]:
+        iou = report["per_level"][method][0]["class_iou"]
+        assert iou and all(0 <= v <= 1 for v in iou.values())
+        assert report["per_level"][method][0]["miou"] == pytest.approx(sum(iou.values()) / len(iou))
+    assert set(report["per_level"]["median"][3]["class_iou"]) == set(unguarded[0]["class_iou"])
+    assert "## IoU of Vehicles and Pedestrian" in table
     assert "0.5279" in row and "| unguarded |" in table and "– | – |" in table
     import cv2
 
@@ -210,3 +217,18 @@ def test_a_tiny_end_to_end_run_twice_gives_the_same_results_json(tmp_path):
         )
         outputs.append((root / "results" / "results.json").read_bytes())
     assert outputs[0] == outputs[1]
+
+
+def test_a_level_with_some_unchanged_frames_shows_the_mean_over_the_others():
+    from driveguard.evaluate import _psnr  # noqa: PLC0415
+
+    # a gated row at level 0: 37 of 40 frames not flagged (unchanged), 3 restored at about 31 dB
+    mixed = {"mse": 0.0001, "psnr": (37 * 100 + 3 * 31.0) / 40, "unchanged_frames": 37, "frames": 40}
+    assert _psnr({**mixed, "psnr_changed": 31.0}) == "31.00 (37 of 40 frames unchanged: ∞)"
+    assert (
+        _psnr({"mse": 0.0, "psnr": 100.0, "unchanged_frames": 40, "frames": 40, "psnr_changed": None}) == "∞"
+    )
+    assert (
+        _psnr({"mse": 0.002, "psnr": 27.0, "unchanged_frames": 0, "frames": 40, "psnr_changed": 27.0})
+        == "27.00"
+    )
