@@ -164,9 +164,7 @@ def evaluate(
             results[name][level]["psnr_changed"] = total / count if count else None
             results[name][level]["pixel_accuracy"] = confusion[name].pixel_accuracy()
             results[name][level]["miou"] = confusion[name].mean_iou()
-            results[name][level]["class_iou"] = {
-                CLASSES[c].name: v for c, v in confusion[name].iou().items()
-            }
+            results[name][level]["class_iou"] = {CLASSES[c].name: v for c, v in confusion[name].iou().items()}
     bar.close()
     grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed, profile))
     summary = {
