@@ -129,7 +129,7 @@ def evaluate(
         sums = {m: {"mse": 0.0, "psnr": 0.0, "ssim": 0.0} for m in methods}
         # an unchanged frame's PSNR is infinite: the mean counts it as 100 dB, and the table gives
         # the mean over the other frames with the number of unchanged ones
-        finite = {m: [0.0, 0] for m in methods}
+        unchanged = dict.fromkeys(methods, 0)
         confusion = {m: Confusion() for m in methods}
         n = min(frames, len(test))
         for index in range(n):
@@ -149,19 +149,19 @@ def evaluate(
                 m = image_metrics(img.astype(np.float32), clean)
                 for k in ("mse", "psnr", "ssim"):
                     sums[name][k] += m[k] if np.isfinite(m[k]) else 100.0
-                if np.isfinite(m["psnr"]):
-                    finite[name][0] += m["psnr"]
-                    finite[name][1] += 1
+                unchanged[name] += not np.isfinite(m["psnr"])
                 confusion[name].add(truth, predict(segnet, img, dev))
             if index == 0:
                 grid_rows.append(_grid_row(f"level {level}", clean, outputs, segnet, dev, shown))
             bar.update(1)
         for name in methods:
             results[name][level] = {k: v / n for k, v in sums[name].items()}
-            total, count = finite[name]
+            u = unchanged[name]
             results[name][level]["frames"] = n
-            results[name][level]["unchanged_frames"] = n - count
-            results[name][level]["psnr_changed"] = total / count if count else None
+            results[name][level]["unchanged_frames"] = u
+            results[name][level]["psnr_changed"] = (
+                (sums[name]["psnr"] - 100.0 * u) / (n - u) if n > u else None
+            )
             results[name][level]["pixel_accuracy"] = confusion[name].pixel_accuracy()
             results[name][level]["miou"] = confusion[name].mean_iou()
             results[name][level]["class_iou"] = {CLASSES[c].name: v for c, v in confusion[name].iou().items()}
