@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 from shapely.geometry import Polygon
 
-from simdata.geometry import MeshData, add_box, add_cylinder, add_prism, add_sphere, transform
+from simdata.geometry import MeshData, add_box, add_cylinder, add_prism, add_sphere, orient_each, transform
 
 VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "shadow", "rider", "skin")
 TWO_WHEELERS = ("bicycle", "motorcycle")
@@ -79,13 +79,48 @@ def clothes_index(person_id: str) -> int:
 
 
 def _wheel(mesh: MeshData, x: float, y: float, z: float, radius: float, width: float) -> None:
+    """A tyre closed at both ends (faces are culled from behind, so an open end shows the
+    road through the wheel, in colour and in the labels)."""
+    half = MeshData()
+    add_cylinder(half, (0.0, 0.0, 0.0), radius, width / 2.0, sections=10)  # capped at +width/2
     wheel = MeshData()
-    add_cylinder(wheel, (0.0, 0.0, -width / 2.0), radius, width, sections=10)
+    wheel.extend(half)
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])  # half a turn about x: the cap goes to -width/2
+    wheel.extend(transform(half, flip))
     # stand the cylinder on its side: its axis (z) becomes the car's y axis
     rot = np.eye(4)
     rot[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
     rot[:3, 3] = [x, y, z]
     mesh.extend(transform(wheel, rot))
+
+
+def _ring(mesh: MeshData, x: float, z: float, radius: float, thickness: float, width: float) -> None:
+    """A bicycle tyre: a closed ring about an axis along y, open in the middle (spokes are
+    too thin to draw), so the road shows through it from either side, as it does."""
+    angles = np.linspace(0.0, 2.0 * np.pi, 14, endpoint=False)
+    radial = np.column_stack([np.cos(angles), np.zeros_like(angles), np.sin(angles)])
+    centre = np.array([x, 0.0, z])
+    inner = radius - thickness
+
+    def loop(r: float, y: float) -> np.ndarray:
+        return centre + r * radial + np.array([0.0, y, 0.0])
+
+    half = width / 2.0
+    strips = [  # (loop a, loop b, normal): the outer and inner walls, then the two side faces
+        (loop(radius, -half), loop(radius, half), radial),
+        (loop(inner, -half), loop(inner, half), -radial),
+        (loop(inner, half), loop(radius, half), np.tile([0.0, 1.0, 0.0], (len(angles), 1))),
+        (loop(inner, -half), loop(radius, -half), np.tile([0.0, -1.0, 0.0], (len(angles), 1))),
+    ]
+    n = len(angles)
+    k = np.arange(n)
+    faces = np.vstack(
+        [np.column_stack([k, (k + 1) % n, n + (k + 1) % n]), np.column_stack([k, n + (k + 1) % n, n + k])]
+    )
+    for a, b, normal in strips:
+        pos = np.vstack([a, b])
+        normals = np.vstack([normal, normal])
+        mesh.add(pos, orient_each(pos, faces, normals), normals, np.zeros((2 * n, 2)))
 
 
 def _lights(parts: dict[str, MeshData], length: float, width: float, z: float, size: float = 0.18) -> None:
@@ -211,40 +246,141 @@ def vehicle_shape(kind: str, length_m: float, width_m: float, height_m: float) -
             parts, "van" if kind == "van" else "passenger", length_m - 2.0 * BODY_INSET_M, width_m, height_m
         )
         return parts
-    # a bus or a truck. L: the body's length, inside the box (its lamps and tyres stay inside too)
-    L, W, H = length_m - 2.0 * BODY_INSET_M, width_m, height_m
-    bottom, body_top = -H / 2.0, H / 2.0
-    wheel_r, clearance = 0.48, 0.3
-    axle = 0.36 * L if kind != "bus" else 0.32 * L
-    for x in (axle, -axle):
-        for side in (-1, 1):
-            _wheel(parts["tyre"], x, side * (W / 2.0 - 0.12), bottom + wheel_r, wheel_r, 0.24)
-    # a dark contact shadow under the body, inside the vehicle's own box (so its label is right)
-    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
-    if kind == "bus":
-        add_box(
-            parts["body"],
-            (0.0, 0.0, bottom + clearance + (H - clearance) * 0.3),
-            (L, W, (H - clearance) * 0.6),
-        )
-        band = bottom + clearance + (H - clearance) * 0.72
-        add_box(parts["glass"], (0.0, 0.0, band), (L - 0.1, W - 0.04, (H - clearance) * 0.24))
-        add_box(parts["body"], (0.0, 0.0, body_top - 0.08), (L, W, 0.16))
-    else:
-        cab = 2.2
-        add_box(
-            parts["body"],
-            (L / 2.0 - cab / 2.0, 0.0, bottom + clearance + (H * 0.75 - clearance) / 2),
-            (cab, W, H * 0.75 - clearance),
-        )
-        add_box(parts["glass"], (L / 2.0 - 0.02, 0.0, bottom + H * 0.6), (0.05, W - 0.3, H * 0.2))
-        add_box(
-            parts["body"],
-            (-cab / 2.0 - 0.1, 0.0, bottom + clearance + 0.2 + (H - clearance - 0.2) / 2),
-            (L - cab - 0.2, W, H - clearance - 0.2),
-        )
-    _lights(parts, L, W, bottom + clearance + 0.35, 0.22)
+    L = length_m - 2.0 * BODY_INSET_M  # the body's length, inside the box
+    (_bus_body if kind == "bus" else _truck_body)(parts, L, width_m, height_m)
     return parts
+
+
+def _bus_body(parts: dict[str, MeshData], L: float, W: float, H: float) -> None:
+    """A city bus: a low-floor side profile with two wheel arches and a rounded roof edge, a
+    windscreen down to the bumper, a band of side windows split by pillars, glazed doors on
+    the kerb side (y < 0), a rear window, mirrors reaching forward and lamps."""
+    bottom, top = -H / 2.0, H / 2.0
+    wheel_r = 0.5
+    centre_z = bottom + wheel_r
+    sill = bottom + 0.32
+    x_front, x_rear = L / 2.0 - 2.6, -L / 2.0 + 3.3  # axles: the front overhang is the shorter
+    body_w = W - 0.1  # mirrors reach the box's sides
+    bottom_edge = [(-L / 2.0 + 0.05, sill)]
+    bottom_edge += _arch(x_rear, centre_z, wheel_r + 0.06, sill) + _arch(
+        x_front, centre_z, wheel_r + 0.06, sill
+    )
+    outline = bottom_edge + [
+        (L / 2.0 - 0.05, sill),
+        (L / 2.0, sill + 0.1),
+        (L / 2.0, top - 0.3),
+        (L / 2.0 - 0.25, top),
+        (-L / 2.0 + 0.25, top),
+        (-L / 2.0, top - 0.3),
+        (-L / 2.0, sill + 0.1),
+    ]
+    _extrude_side(parts["body"], outline, body_w)
+    belt, window_top = bottom + 1.3, top - 0.3
+    # the side windows, 1 cm proud of the body, and the pillars between them in paint
+    x0, x1 = -L / 2.0 + 0.35, L / 2.0 - 0.3
+    add_box(
+        parts["glass"],
+        ((x0 + x1) / 2.0, 0.0, (belt + window_top) / 2.0),
+        (x1 - x0, body_w + 0.02, window_top - belt),
+    )
+    for x in np.linspace(x0 + 1.3, x1 - 1.3, 7):
+        add_box(
+            parts["body"],
+            (float(x), 0.0, (belt + window_top) / 2.0),
+            (0.14, body_w + 0.04, window_top - belt),
+        )
+    # windscreen (from the bumper to under the destination sign) and rear window
+    add_box(
+        parts["glass"],
+        (L / 2.0 - 0.005, 0.0, (bottom + 0.75 + top - 0.45) / 2.0),
+        (0.03, body_w - 0.12, top - 0.45 - bottom - 0.75),
+    )
+    add_box(
+        parts["glass"],
+        (-L / 2.0 + 0.005, 0.0, (belt + 0.2 + window_top) / 2.0),
+        (0.03, body_w - 0.4, window_top - belt - 0.2),
+    )
+    add_box(parts["headlight"], (L / 2.0 - 0.005, 0.0, top - 0.3), (0.03, 1.2, 0.22))  # destination sign
+    # doors on the kerb side: glass from the step to the window tops
+    for x in (L / 2.0 - 0.95, 0.2):
+        add_box(
+            parts["glass"],
+            (x, -(body_w / 2.0 + 0.015), (sill + 0.1 + window_top) / 2.0),
+            (1.2, 0.03, window_top - sill - 0.1),
+        )
+    for side in (-1, 1):
+        # mirrors on arms, forward of the front corners at the windscreen's height
+        add_box(parts["body"], (L / 2.0 - 0.05, side * (W / 2.0 - 0.08), top - 0.55), (0.1, 0.16, 0.05))
+        add_box(parts["body"], (L / 2.0 - 0.05, side * (W / 2.0 - 0.06), top - 0.85), (0.08, 0.12, 0.4))
+        for x in (x_front, x_rear):
+            _wheel(parts["tyre"], x, side * (body_w / 2.0 - 0.16), centre_z, wheel_r, 0.3)
+        y = side * (body_w / 2.0 - 0.3)
+        add_box(parts["headlight"], (L / 2.0 - 0.02, y, bottom + 0.55), (LAMP_DEPTH_M, 0.4, 0.16))
+        add_box(
+            parts["taillight"],
+            (-L / 2.0 - 0.005 + LAMP_DEPTH_M / 2.0, side * (body_w / 2.0 - 0.12), bottom + 0.95),
+            (LAMP_DEPTH_M, 0.16, 0.5),
+        )
+    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
+
+
+def _truck_body(parts: dict[str, MeshData], L: float, W: float, H: float) -> None:
+    """A box truck: a cab over the front axle with a steep windscreen, door windows, a
+    bumper and mirrors; behind it, on a dark chassis, a cargo box to the full height."""
+    bottom, top = -H / 2.0, H / 2.0
+    wheel_r = 0.5
+    centre_z = bottom + wheel_r
+    cab_len, cab_top = 2.1, bottom + 2.85
+    x_back = L / 2.0 - cab_len  # the back of the cab
+    x_front, x_rear = L / 2.0 - 1.15, -L / 2.0 + 1.7
+    sill = bottom + 0.5
+    body_w = W - 0.1
+    screen_foot = bottom + 1.6
+    outline = [(x_back, sill)] + _arch(x_front, centre_z, wheel_r + 0.06, sill)
+    outline += [
+        (L / 2.0 - 0.04, sill),
+        (L / 2.0, sill + 0.1),
+        (L / 2.0, screen_foot),
+        (L / 2.0 - 0.15, cab_top - 0.08),
+        (L / 2.0 - 0.3, cab_top),
+        (x_back, cab_top),
+    ]
+    _extrude_side(parts["body"], outline, body_w)
+    # windscreen and door windows in one piece, 1 cm proud of the cab
+    glass = [
+        (L / 2.0 + 0.01, screen_foot + 0.05),
+        (L / 2.0 - 0.13, cab_top - 0.15),
+        (L / 2.0 - 1.15, cab_top - 0.15),
+        (L / 2.0 - 1.15, screen_foot + 0.05),
+    ]
+    _extrude_side(parts["glass"], glass, body_w + 0.02)
+    add_box(parts["tyre"], (L / 2.0 - 0.01, 0.0, bottom + 0.62), (0.03, body_w - 0.1, 0.3))  # bumper
+    add_box(parts["tyre"], (L / 2.0 - 0.01, 0.0, bottom + 1.2), (0.03, body_w - 0.6, 0.45))  # grille
+    # the chassis under the cargo box, and the box itself (a gap behind the cab)
+    box_front = x_back - 0.15
+    add_box(
+        parts["tyre"],
+        ((box_front - L / 2.0) / 2.0 + 0.2, 0.0, bottom + 0.85),
+        (box_front + L / 2.0 - 0.4, 1.0, 0.3),
+    )
+    box_floor = bottom + 1.1
+    add_box(
+        parts["body"],
+        ((box_front - L / 2.0) / 2.0, 0.0, (box_floor + top) / 2.0),
+        (box_front + L / 2.0, W - 0.04, top - box_floor),
+    )
+    for side in (-1, 1):
+        add_box(parts["body"], (L / 2.0 - 0.25, side * (W / 2.0 - 0.05), bottom + 2.15), (0.08, 0.1, 0.45))
+        for x in (x_front, x_rear):
+            _wheel(parts["tyre"], x, side * (body_w / 2.0 - 0.15), centre_z, wheel_r, 0.3)
+        y = side * (body_w / 2.0 - 0.3)
+        add_box(parts["headlight"], (L / 2.0 - 0.02, y, bottom + 0.95), (LAMP_DEPTH_M, 0.35, 0.18))
+        add_box(
+            parts["taillight"],
+            (-L / 2.0 - 0.005 + LAMP_DEPTH_M / 2.0, y, box_floor + 0.1),
+            (LAMP_DEPTH_M, 0.3, 0.18),
+        )
+    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
 
 
 def _two_wheeler(kind: str, length_m: float, width_m: float, height_m: float) -> dict[str, MeshData]:
@@ -256,7 +392,10 @@ def _two_wheeler(kind: str, length_m: float, width_m: float, height_m: float) ->
     motor = kind == "motorcycle"
     r = 0.3 if motor else 0.34
     for x in (L / 2.0 - r, -(L / 2.0 - r)):
-        _wheel(parts["tyre"], x, 0.0, bottom + r, r, 0.12 if motor else 0.05)
+        if motor:
+            _wheel(parts["tyre"], x, 0.0, bottom + r, r, 0.12)
+        else:
+            _ring(parts["tyre"], x, bottom + r, r, 0.05, 0.05)
     seat_z = bottom + (0.8 if motor else 0.95)
     if motor:
         add_box(parts["body"], (0.05, 0.0, bottom + 0.55), (L * 0.5, 0.32, 0.4))  # engine and tank

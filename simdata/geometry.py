@@ -207,11 +207,12 @@ def add_walls(
     quad = np.array([[0, 1, 2], [0, 2, 3]])
     faces = (quad[None, :, :] + 4 * np.arange(n)[:, None, None]).reshape(-1, 3)
     pos, normals = pos.reshape(-1, 3), normals.reshape(-1, 3)
-    faces = _orient_each(pos, faces, normals)
+    faces = orient_each(pos, faces, normals)
     mesh.add(pos, faces, normals, uv.reshape(-1, 2), cell)
 
 
-def _orient_each(pos: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> np.ndarray:
+def orient_each(pos: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Faces with their winding turned where needed to face along the first vertex's normal."""
     a, b, c = pos[faces[:, 0]], pos[faces[:, 1]], pos[faces[:, 2]]
     wrong = np.einsum("ij,ij->i", np.cross(b - a, c - a), normals[faces[:, 0]]) < 0
     faces = faces.copy()
@@ -318,7 +319,7 @@ def _smooth_walls(
     )
     i = np.arange(n)
     faces = np.vstack([np.column_stack([i, i + 1, i + n + 2]), np.column_stack([i, i + n + 2, i + n + 1])])
-    mesh.add(pos, _orient_each(pos, faces, normals), normals, uv, cell)
+    mesh.add(pos, orient_each(pos, faces, normals), normals, uv, cell)
 
 
 def add_sphere(

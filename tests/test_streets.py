@@ -8,17 +8,23 @@ import math
 
 import numpy as np
 import pytest
+import trimesh
 
 from simdata import actors
 from simdata.check import drive_summary, near_vehicle
 from simdata.dataset import FRAMES_JSONL
 from simdata.episode import RecordConfig, record_episode
+from simdata.towns import VTYPES
+
+KIND_SIZES = {
+    kind: tuple(float(VTYPES[kind][a]) for a in ("length", "width", "height"))
+    for kind in actors.VEHICLE_KINDS
+}
 
 
-@pytest.mark.parametrize(
-    "kind, size", [("bicycle", (1.8, 0.65, 1.75)), ("motorcycle", (2.2, 0.9, 1.6)), ("bus", (12.0, 2.5, 3.2))]
-)
-def test_every_vehicle_kind_fits_its_box(kind, size):
+@pytest.mark.parametrize("kind", actors.VEHICLE_KINDS)
+def test_every_vehicle_kind_fits_its_box(kind):
+    size = KIND_SIZES[kind]
     parts = actors.vehicle_shape(kind, *size)
     low, high = actors.bounds(parts)
     half = np.array(size) / 2.0
@@ -26,6 +32,32 @@ def test_every_vehicle_kind_fits_its_box(kind, size):
     if kind in actors.TWO_WHEELERS:  # a rider sits on it: part of the vehicle, as in CARLA
         assert not parts["rider"].empty and not parts["skin"].empty
         assert high[2] > half[2] - 0.15  # the rider's head is near the top of the box
+
+
+@pytest.mark.parametrize("kind", actors.VEHICLE_KINDS)
+def test_wheels_are_closed_so_no_road_shows_through_them(kind):
+    # a face is culled from behind: an open tyre end shows what lies beyond the wheel, in
+    # colour and in the labels
+    tyres = actors.vehicle_shape(kind, *KIND_SIZES[kind])["tyre"].arrays()
+    mesh = trimesh.Trimesh(tyres["positions"], tyres["faces"], process=True)
+    assert mesh.is_watertight
+
+
+@pytest.mark.parametrize("kind", ["bus", "truck"])
+def test_buses_and_trucks_have_glass_wheels_under_arches_and_lamps(kind):
+    parts = actors.vehicle_shape(kind, *KIND_SIZES[kind])
+    for name in ("glass", "tyre", "headlight", "taillight"):
+        assert not parts[name].empty, name
+    body = parts["body"].arrays()["positions"]
+    length, _, height = KIND_SIZES[kind]
+    # more than a box: the side profile is cut over the wheels (arch vertices between the
+    # sill and the wheel tops)
+    low = body[body[:, 2] < -height / 2.0 + 1.1]
+    assert len(np.unique(np.round(low[:, 0], 2))) > 6
+    # the front wheels sit under the body, inside the box's ends
+    tyre = parts["tyre"].arrays()["positions"]  # the truck's bumper and chassis are rubber-dark too
+    wheel_x = tyre[tyre[:, 2] < -height / 2.0 + 0.3, 0]
+    assert wheel_x.max() < length / 2.0 - 0.5 and wheel_x.min() > -length / 2.0 + 0.5
 
 
 def _meta(yaws, speeds, light=None, actors_=()):
