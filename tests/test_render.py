@@ -202,3 +202,21 @@ def test_traffic_light_heads_show_the_sumo_state(scene):
     green_g = (colours["G"][:, 1] - colours["G"][:, 0]).max()
     assert red_r > 80 and green_g > 80
     assert (colours["G"][:, 0] - colours["G"][:, 1]).max() < 40  # no red lamp lit on green
+
+
+def test_the_sky_gradient_follows_the_camera_pitch(scene, towns_dir):
+    # Camera.pitch_deg is positive looking down, the sky's pitch positive looking up: looking
+    # down, the top rows are near the horizon and take its colour; looking up, the zenith's
+    world, camera, renderer = scene
+    x, y, yaw = _lane_view(towns_dir)
+    light = lighting(preset("ClearNoon"))
+    horizon, zenith = np.array(light.sky_horizon_rgb), np.array(light.sky_zenith_rgb)
+    share = {}
+    for pitch in (15.0, -15.0):
+        pose = Camera(camera.width, camera.height, pitch_deg=pitch).pose(x, y, yaw)
+        frame = renderer.render(_snap(), pose, light)
+        top = frame.rgb[:4][frame.labels[:4] == classes.ID["Sky"]].astype(float) / 255.0
+        assert len(top) > 20
+        # where the top rows' sky lies between the horizon (0) and the zenith (1) colours
+        share[pitch] = float(np.mean((top - horizon) @ (zenith - horizon)) / np.sum((zenith - horizon) ** 2))
+    assert share[15.0] < share[-15.0] - 0.2, share
