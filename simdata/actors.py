@@ -123,13 +123,41 @@ def _ring(mesh: MeshData, x: float, z: float, radius: float, thickness: float, w
         mesh.add(pos, orient_each(pos, faces, normals), normals, np.zeros((2 * n, 2)))
 
 
-def _lights(parts: dict[str, MeshData], length: float, width: float, z: float, size: float = 0.18) -> None:
-    # `length` is the body's: the lamps' faces stand 5 mm proud of its ends
-    x = length / 2.0 + 0.005 - LAMP_DEPTH_M / 2.0
+def _lamps(
+    parts: dict[str, MeshData], length: float, head: tuple[float, ...], tail: tuple[float, ...]
+) -> None:
+    """A pair of head lamps and of tail lamps, each given as (y of the right one from the
+    centre line, z, width, height); their faces stand 5 mm proud of the body's ends (`length`
+    is the body's), so nothing sticks out of the vehicle's box."""
     for side in (-1, 1):
-        y = side * (width / 2.0 - 0.25)
-        add_box(parts["headlight"], (x, y, z), (LAMP_DEPTH_M, 0.35, size))
-        add_box(parts["taillight"], (-x, y, z), (LAMP_DEPTH_M, 0.3, size))
+        y, z, w, h = head
+        add_box(parts["headlight"], (length / 2.0 - 0.02, side * y, z), (LAMP_DEPTH_M, w, h))
+        y, z, w, h = tail
+        add_box(
+            parts["taillight"],
+            (-length / 2.0 - 0.005 + LAMP_DEPTH_M / 2.0, side * y, z),
+            (LAMP_DEPTH_M, w, h),
+        )
+
+
+def _wheels_and_shadow(
+    parts: dict[str, MeshData],
+    L: float,
+    W: float,
+    H: float,
+    axles: tuple[float, float],
+    track: float,
+    radius: float,
+    width: float,
+) -> None:
+    """Four wheels standing on the box's floor (`track`: each wheel's y from the centre
+    line), and a dark contact shadow under the body, inside the vehicle's own box (so its
+    label is right)."""
+    bottom = -H / 2.0
+    for side in (-1, 1):
+        for x in axles:
+            _wheel(parts["tyre"], x, side * track, bottom + radius, radius, width)
+    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
 
 
 def _extrude_side(mesh: MeshData, outline: list[tuple[float, float]], width: float) -> None:
@@ -221,17 +249,9 @@ def _car_body(parts: dict[str, MeshData], kind: str, L: float, W: float, H: floa
     add_box(parts["body"], (pillar_x, 0.0, (belt + top) / 2.0 - 0.03), (0.1, pillar_w, top - belt - 0.06))
     for side in (-1, 1):  # wing mirrors at the windscreen's foot
         add_box(parts["body"], (x_screen - 0.15, side * (W / 2.0 - 0.06), belt + 0.08), (0.12, 0.12, 0.1))
-        for x in (axle, -axle):
-            _wheel(parts["tyre"], x, side * (body_w / 2.0 - 0.13), centre_z, wheel_r, 0.22)
-    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
-    for side in (-1, 1):
-        y = side * (body_w / 2.0 - 0.25)
-        add_box(parts["headlight"], (L / 2.0 - 0.02, y, nose - 0.14), (LAMP_DEPTH_M, 0.32, 0.14))
-        add_box(
-            parts["taillight"],
-            (-L / 2.0 - 0.005 + LAMP_DEPTH_M / 2.0, y, (belt - 0.25) if not van else belt - 0.3),
-            (LAMP_DEPTH_M, 0.26, 0.16),
-        )
+    _wheels_and_shadow(parts, L, W, H, (axle, -axle), body_w / 2.0 - 0.13, wheel_r, 0.22)
+    lamp_y = body_w / 2.0 - 0.25
+    _lamps(parts, L, (lamp_y, nose - 0.14, 0.32, 0.14), (lamp_y, belt - (0.3 if van else 0.25), 0.26, 0.16))
 
 
 @lru_cache(maxsize=64)
@@ -312,16 +332,13 @@ def _bus_body(parts: dict[str, MeshData], L: float, W: float, H: float) -> None:
         # mirrors on arms, forward of the front corners at the windscreen's height
         add_box(parts["body"], (L / 2.0 - 0.05, side * (W / 2.0 - 0.08), top - 0.55), (0.1, 0.16, 0.05))
         add_box(parts["body"], (L / 2.0 - 0.05, side * (W / 2.0 - 0.06), top - 0.85), (0.08, 0.12, 0.4))
-        for x in (x_front, x_rear):
-            _wheel(parts["tyre"], x, side * (body_w / 2.0 - 0.16), centre_z, wheel_r, 0.3)
-        y = side * (body_w / 2.0 - 0.3)
-        add_box(parts["headlight"], (L / 2.0 - 0.02, y, bottom + 0.55), (LAMP_DEPTH_M, 0.4, 0.16))
-        add_box(
-            parts["taillight"],
-            (-L / 2.0 - 0.005 + LAMP_DEPTH_M / 2.0, side * (body_w / 2.0 - 0.12), bottom + 0.95),
-            (LAMP_DEPTH_M, 0.16, 0.5),
-        )
-    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
+    _wheels_and_shadow(parts, L, W, H, (x_front, x_rear), body_w / 2.0 - 0.16, wheel_r, 0.3)
+    _lamps(
+        parts,
+        L,
+        (body_w / 2.0 - 0.3, bottom + 0.55, 0.4, 0.16),
+        (body_w / 2.0 - 0.12, bottom + 0.95, 0.16, 0.5),
+    )
 
 
 def _truck_body(parts: dict[str, MeshData], L: float, W: float, H: float) -> None:
@@ -369,18 +386,11 @@ def _truck_body(parts: dict[str, MeshData], L: float, W: float, H: float) -> Non
         ((box_front - L / 2.0) / 2.0, 0.0, (box_floor + top) / 2.0),
         (box_front + L / 2.0, W - 0.04, top - box_floor),
     )
-    for side in (-1, 1):
+    for side in (-1, 1):  # mirrors at the cab's front corners
         add_box(parts["body"], (L / 2.0 - 0.25, side * (W / 2.0 - 0.05), bottom + 2.15), (0.08, 0.1, 0.45))
-        for x in (x_front, x_rear):
-            _wheel(parts["tyre"], x, side * (body_w / 2.0 - 0.15), centre_z, wheel_r, 0.3)
-        y = side * (body_w / 2.0 - 0.3)
-        add_box(parts["headlight"], (L / 2.0 - 0.02, y, bottom + 0.95), (LAMP_DEPTH_M, 0.35, 0.18))
-        add_box(
-            parts["taillight"],
-            (-L / 2.0 - 0.005 + LAMP_DEPTH_M / 2.0, y, box_floor + 0.1),
-            (LAMP_DEPTH_M, 0.3, 0.18),
-        )
-    add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
+    _wheels_and_shadow(parts, L, W, H, (x_front, x_rear), body_w / 2.0 - 0.15, wheel_r, 0.3)
+    lamp_y = body_w / 2.0 - 0.3
+    _lamps(parts, L, (lamp_y, bottom + 0.95, 0.35, 0.18), (lamp_y, box_floor + 0.1, 0.3, 0.18))
 
 
 def _two_wheeler(kind: str, length_m: float, width_m: float, height_m: float) -> dict[str, MeshData]:
