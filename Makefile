@@ -35,7 +35,7 @@ help:
 	@echo "make towns TOWNS=5     build only the SUMO towns into $(DATA)/towns"
 	@echo "make test              run the test suite (sets itself up)"
 	@echo "make test-all          the test suite including slow tests"
-	@echo "make lint              ruff"
+	@echo "make lint              ruff, and the import contracts (lint-imports)"
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
 	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); 25-35 min on 2 cores"
 	@echo "make eval              segmentation model and attack detector (if missing), then every method on the test town -> $(RESULTS)"
@@ -123,6 +123,7 @@ browser-deps: setup
 
 lint: setup
 	$(BIN)/ruff check simdata driveguard towns tests tools
+	$(BIN)/lint-imports --no-cache
 
 clean:
 	rm -rf .pytest_cache .ruff_cache build *.egg-info

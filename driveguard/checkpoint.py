@@ -84,23 +84,3 @@ def run_folder(out: Path) -> Iterator[Path]:
         if made and out.is_dir() and not any(out.iterdir()):
             out.rmdir()
         raise
-
-
-LOSS_NAMES = {"mse": "MSE", "ssim": "SSIM", "ssim-mse": "SSIM-MSE"}
-
-
-def load_restorer(run: Path, device: torch.device | str = "cpu"):
-    """(name as in the paper's table, the model in eval mode, its attack profile) of a restorer
-    run folder, rebuilt from the saved model name and model_args."""
-    from driveguard.models import MODELS, get_model  # noqa: PLC0415
-    from driveguard.train import config_from_checkpoint  # noqa: PLC0415
-
-    path = find(run, "checkpoint", "train it with `driveguard train`")
-    ckpt = load(path, device)
-    if ckpt.get("model_name") not in MODELS:
-        raise CheckpointError(f"{path} is not a restorer checkpoint (model {ckpt.get('model_name')!r})")
-    model = get_model(ckpt["model_name"], **ckpt.get("model_args", {})).to(device)
-    model.load_state_dict(ckpt["model"])
-    loss = ckpt["config"]["loss"]
-    name = f"{ckpt['model_name'].upper()}({LOSS_NAMES.get(loss, loss)})"
-    return name, model.eval(), config_from_checkpoint(ckpt).attacks

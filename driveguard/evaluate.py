@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from driveguard import checkpoint, plots
+from driveguard import plots
 from driveguard.data import RestorationFrames
 from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
 from driveguard.detect import detection_report, format_detection, load_detector
@@ -27,7 +27,7 @@ from driveguard.detect import predict as detect_predict
 from driveguard.filters import FILTERS, choose_parameters, get_filter
 from driveguard.metrics import Confusion, image_metrics, relative_drop
 from driveguard.segment import load_segnet, predict
-from driveguard.train import pick_device
+from driveguard.train import load_restorer, pick_device
 from simdata.classes import CLASSES, colorize
 
 LEVELS = (0, 1, 2, 3, 4)
@@ -96,7 +96,7 @@ def evaluate(
     detector flags) and the report an attack-detection section."""
     dev = pick_device(device)
     segnet = load_segnet(seg_run, dev)
-    loaded = [checkpoint.load_restorer(Path(r), dev) for r in runs]
+    loaded = [load_restorer(Path(r), dev) for r in runs]
     profile = choose_profile(runs, [p for _, _, p in loaded], attacks, cross_profile)
     restorers = [(name, model) for name, model, _ in loaded]
     names = [name for name, _ in restorers]

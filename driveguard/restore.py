@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float, to_uint8
-from simdata.video import VideoWriter
+from simdata.dataset.video import VideoWriter
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -114,8 +114,10 @@ class TorchRestorer:
     def __init__(self, run: str | Path, device: str = "cpu") -> None:
         import torch  # noqa: PLC0415
 
-        from driveguard.checkpoint import load_restorer  # noqa: PLC0415
-        from driveguard.train import pick_device  # noqa: PLC0415
+        from driveguard.train import (
+            load_restorer,  # noqa: PLC0415
+            pick_device,  # noqa: PLC0415
+        )
 
         self.torch = torch
         self.device = pick_device(device)
@@ -172,7 +174,7 @@ class OnnxRestorer:
 
 # -- output --------------------------------------------------------------------------------
 class _Writer:
-    """PNGs into a folder, or an H.264 MP4 (simdata.video) that appears only when complete."""
+    """PNGs into a folder, or an H.264 MP4 (simdata.dataset.video) that appears only when complete."""
 
     def __init__(self, out: Path, fps: float) -> None:
         self.out, self.index = out, 0
@@ -316,7 +318,7 @@ def export_model(model, path: str | Path, meta: dict[str, str]) -> None:
 
 def export(run: str | Path, out: str | Path) -> Path:
     """Write the run's restorer as ONNX (dynamic batch, height and width) and check it."""
-    from driveguard.checkpoint import load_restorer  # noqa: PLC0415
+    from driveguard.train import load_restorer  # noqa: PLC0415
 
     out = Path(out)
     if out.suffix.lower() != ".onnx":

@@ -11,9 +11,10 @@ from typing import Any
 
 from simdata.camera import Camera
 from simdata.dataset import EpisodeWriter
-from simdata.episode import annotate, load_world, open_traffic
-from simdata.towns import build_town, plan_towns
-from simdata.weather import lighting, preset
+from simdata.dataset.record import annotate
+from simdata.render.weather import lighting, preset
+from simdata.town.build import build_town, plan_towns
+from simdata.world.kinds import load_world, open_traffic
 
 STAGES = ("sim", "scene", "labels_depth", "rgb", "antialias", "weather", "annotate", "png")
 
@@ -28,7 +29,7 @@ def run_bench(
 ) -> dict[str, Any]:
     """Time `frames` frames of sim step + render + annotation (+ PNG writing, reported
     apart), as `simdata record` makes them. Returns the figures."""
-    from simdata.render import Renderer, select_platform  # noqa: PLC0415
+    from simdata.render.renderer import Renderer, select_platform  # noqa: PLC0415
 
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
@@ -73,7 +74,7 @@ def run_bench(
         "size": f"{size[0]}x{size[1]}",
         "frames": frames,
         "platform": select_platform(),
-        "town": info["style"],
+        "town": info.style,
         "weather": weather,
         "antialias": antialias,
         "median_ms": ms,
@@ -114,7 +115,7 @@ def run_env_bench(
     import gymnasium as gym  # noqa: PLC0415
 
     from simdata import envs  # noqa: PLC0415 - registers the environments
-    from simdata.render import select_platform  # noqa: PLC0415
+    from simdata.render.renderer import select_platform  # noqa: PLC0415
 
     if env not in ENVS:
         raise ValueError(f"unknown environment {env!r}; valid: {', '.join(ENVS)}")
@@ -147,7 +148,7 @@ def run_env_bench(
             result["town"] = spec.recipe.name
         else:
             per_step = timed(lambda: gym.make("simdata/Highway3D-v0", scenario=scenario, size=size))
-            from simdata.highway import make_env  # noqa: PLC0415
+            from simdata.town.highway import make_env  # noqa: PLC0415
 
             bare = timed(lambda: make_env(scenario))
             result["scenario"] = scenario

@@ -13,9 +13,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from simdata import __version__
-from simdata.antialias import ANTIALIAS_MODES
-from simdata.recipe import styles
-from simdata.sumo import SumoError
+from simdata.render.antialias import ANTIALIAS_MODES
+from simdata.town.recipe import styles
+from simdata.town.sumo import SumoError
 
 log = logging.getLogger("simdata")
 
@@ -67,7 +67,7 @@ def non_negative_int(text: str) -> int:
 
 
 def _cmd_styles(args: argparse.Namespace) -> int:
-    from simdata.recipe import STYLE_ORDER  # noqa: PLC0415
+    from simdata.town.recipe import STYLE_ORDER  # noqa: PLC0415
 
     for name, recipe in styles().items():
         # the five SUMO styles give town01..town05; the others are only built when asked for by --style
@@ -77,7 +77,7 @@ def _cmd_styles(args: argparse.Namespace) -> int:
 
 
 def _cmd_towns(args: argparse.Namespace) -> int:
-    from simdata.towns import build_towns, plan_towns  # noqa: PLC0415 - keeps --help fast
+    from simdata.town.build import build_towns, plan_towns  # noqa: PLC0415 - keeps --help fast
 
     if args.towns is None and not args.imports:
         raise ValueError("say how many towns to build with --towns N (N >= 1), or give --import FILE")
@@ -92,10 +92,10 @@ def _cmd_towns(args: argparse.Namespace) -> int:
     built_count = 0
     with tqdm(total=len(specs), desc="towns", unit="town", disable=True if args.quiet else None) as bar:
 
-        def done(info: dict, built: bool) -> None:
+        def done(info, built: bool) -> None:
             nonlocal built_count
             built_count += built
-            bar.set_postfix_str(f"{info['id']} {'built' if built else 'kept'}")
+            bar.set_postfix_str(f"{info.id} {'built' if built else 'kept'}")
             bar.update(1)
 
         infos = build_towns(
@@ -109,11 +109,11 @@ def _cmd_towns(args: argparse.Namespace) -> int:
         )
         print(header)
         for info in infos:
-            s = info["stats"]
+            s = info.stats
             routes = s.get("routes", {})
             vehicles = sum(v for k, v in routes.items() if k != "pedestrians")
             print(
-                f"{info['id']:8s} {info['style']:10s} {s['road_km']:8.2f} {s['junctions']:7d} "
+                f"{info.id:8s} {info.style:10s} {s['road_km']:8.2f} {s['junctions']:7d} "
                 f"{s['traffic_lights']:7d} {s['crossings']:7d} {s['max_lanes']:5d} "
                 f"{s['area_km2']:6.2f} {vehicles:9d} {routes.get('pedestrians', 0):8d}"
             )
@@ -144,7 +144,8 @@ def size_arg(text: str) -> tuple[int, int]:
 
 
 def _cmd_record(args: argparse.Namespace) -> int:
-    from simdata.episode import RecordConfig, load_world, record_episode  # noqa: PLC0415
+    from simdata.dataset.record import RecordConfig, record_episode  # noqa: PLC0415
+    from simdata.world.kinds import load_world  # noqa: PLC0415
 
     config = RecordConfig(
         frames=args.frames,
@@ -172,7 +173,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from simdata.generate import GenerateConfig, generate  # noqa: PLC0415
+    from simdata.dataset.generate import GenerateConfig, generate  # noqa: PLC0415
 
     config = GenerateConfig(
         towns=args.towns,
@@ -233,7 +234,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from simdata.check import check_dataset, format_report  # noqa: PLC0415
+    from simdata.dataset.check import check_dataset, format_report  # noqa: PLC0415
 
     with tqdm(desc="episodes", unit="episode", disable=True if args.quiet else None) as bar:
         report = check_dataset(args.dir, on_episode=lambda: bar.update(1))
@@ -243,7 +244,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _cmd_view(args: argparse.Namespace) -> int:
     if args.rerun:
-        from simdata.rrd import write_recording  # noqa: PLC0415
+        from simdata.dataset.rrd import write_recording  # noqa: PLC0415
 
         name = args.episode.replace("/", "_") if args.episode else "dataset"
         out = Path(args.out) if args.out else Path(args.dir) / "view" / f"{name}.rrd"
@@ -252,7 +253,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
             f"{sum(logged.values())} frames of {len(logged)} episode(s) -> {out} (open it with: rerun {out})"
         )
         return 0
-    from simdata.view import view  # noqa: PLC0415
+    from simdata.dataset.view import view  # noqa: PLC0415
 
     written = view(args.dir, episode=args.episode, out=args.out)
     for key, path in written.items():
@@ -261,7 +262,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from simdata.export import export  # noqa: PLC0415
+    from simdata.dataset.export import export  # noqa: PLC0415
 
     counts = export(args.dir, args.out, args.format)
     frames = ", ".join(f"{split} {n}" for split, n in counts.items())
@@ -270,7 +271,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_actors(args: argparse.Namespace) -> int:
-    from simdata.gallery import render_actors  # noqa: PLC0415
+    from simdata.dataset.gallery import render_actors  # noqa: PLC0415
 
     path = render_actors(Path(args.town), Path(args.out), size=args.size)
     if not args.quiet:
@@ -279,7 +280,7 @@ def _cmd_actors(args: argparse.Namespace) -> int:
 
 
 def _cmd_gallery(args: argparse.Namespace) -> int:
-    from simdata.gallery import render_gallery  # noqa: PLC0415
+    from simdata.dataset.gallery import render_gallery  # noqa: PLC0415
 
     paths = render_gallery(
         Path(args.town), Path(args.out), size=args.size, seed=args.seed, presets=args.preset or None

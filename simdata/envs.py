@@ -25,9 +25,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from simdata import classes, highway
+from simdata import classes
 from simdata.camera import Camera, parse_size
-from simdata.weather import PRESETS, lighting, preset
+from simdata.render.weather import PRESETS, lighting, preset
+from simdata.town import highway
 
 # highway-env's DiscreteMetaAction, in its order
 ACTIONS = {0: "LANE_LEFT", 1: "IDLE", 2: "LANE_RIGHT", 3: "FASTER", 4: "SLOWER"}
@@ -93,15 +94,15 @@ def cache_dir() -> Path:
 
 def town_for(style: str, seed: int) -> Path:
     """A built town of `style` (built once into the cache, then reused)."""
-    from simdata.recipe import get_style  # noqa: PLC0415
-    from simdata.towns import TownSpec, build_town  # noqa: PLC0415
+    from simdata.town.build import TownSpec, build_town  # noqa: PLC0415
+    from simdata.town.recipe import get_style  # noqa: PLC0415
 
     recipe = get_style(style)
     if recipe.network.generator == "highway":
         raise ValueError(f"style {style!r} is a highway-env scene; use simdata/Highway3D-v0 for it")
     out = cache_dir() / "towns" / f"{style}-{seed}"
     info, _ = build_town(TownSpec("town01", recipe, seed), out, overwrite=True)
-    return out / info["id"]
+    return out / info.id
 
 
 class TownEnv(gym.Env):
@@ -142,7 +143,7 @@ class TownEnv(gym.Env):
             )
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        from simdata.episode import load_world  # noqa: PLC0415
+        from simdata.world.kinds import load_world  # noqa: PLC0415
 
         self.town_dir = Path(town) if town is not None else town_for(style, town_seed)
         self.camera = Camera(width, height)
@@ -161,7 +162,7 @@ class TownEnv(gym.Env):
     # -- gymnasium -----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        from simdata.traffic import Simulation  # noqa: PLC0415
+        from simdata.town.traffic import Simulation  # noqa: PLC0415
 
         if self._sim is not None:
             self._sim.close()
@@ -220,7 +221,7 @@ class TownEnv(gym.Env):
     # -- helpers -------------------------------------------------------------------------
     def _observe(self, snap) -> dict[str, np.ndarray]:
         if self._renderer is None:
-            from simdata.render import Renderer  # noqa: PLC0415
+            from simdata.render.renderer import Renderer  # noqa: PLC0415
 
             world, atlas, _ = self._world
             self._renderer = Renderer(world, atlas, self.camera)
@@ -255,7 +256,7 @@ class Camera3D(gym.Wrapper):
         max_length_m: float = 3000.0,
     ) -> None:
         super().__init__(env)
-        from simdata.recipe import get_style  # noqa: PLC0415
+        from simdata.town.recipe import get_style  # noqa: PLC0415
 
         if not hasattr(env.unwrapped, "road"):
             raise ValueError(f"{env} is not a highway-env environment (it has no road)")
@@ -278,9 +279,9 @@ class Camera3D(gym.Wrapper):
         return digest.hexdigest()
 
     def _ensure_world(self) -> None:
-        from simdata.materials import build_atlas, build_materials  # noqa: PLC0415
-        from simdata.motorway import build_highway_world  # noqa: PLC0415
-        from simdata.render import Renderer  # noqa: PLC0415
+        from simdata.render.renderer import Renderer  # noqa: PLC0415
+        from simdata.world.materials import build_atlas, build_materials  # noqa: PLC0415
+        from simdata.world.motorway import build_highway_world  # noqa: PLC0415
 
         lanes = highway.road_lanes(self.env.unwrapped.road, self.max_length_m)
         key = self._road_key(lanes)

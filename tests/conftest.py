@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from simdata.towns import build_towns, plan_towns
+from simdata.town.build import build_towns, plan_towns
 
 
 @pytest.fixture(scope="session")

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from simdata import classes
-from simdata.check import sky_under_ground, verify_instances
 from simdata.dataset import FRAMES_JSONL, depth_from_png, read_png
-from simdata.episode import RecordConfig, annotate, load_world, record_episode
-from simdata.generate import GenerateConfig, plan_episodes
-from simdata.traffic import SIGNAL_BRAKELIGHT
+from simdata.dataset.check import sky_under_ground, verify_instances
+from simdata.dataset.generate import GenerateConfig, plan_episodes
+from simdata.dataset.record import RecordConfig, annotate, record_episode
+from simdata.snapshot import SIGNAL_BRAKELIGHT
+from simdata.world.kinds import load_world
 
 SKY = classes.ID["Sky"]
 
@@ -75,7 +76,7 @@ def test_the_sky_check_finds_a_crack():
 
 
 def test_people_stand_on_the_sidewalk_and_their_box_fits_the_body(towns_dir):
-    from simdata import actors
+    from simdata.world import actors
 
     world, _, _ = load_world(towns_dir / "town01")
     point = world.raised.representative_point()
@@ -105,8 +106,8 @@ def _braking_scene(towns_dir):
 
 
 def test_lights_and_weather_change_rgb_only_in_the_renderer(towns_dir):
-    from simdata.render import Renderer
-    from simdata.weather import PRESETS, lighting, preset
+    from simdata.render.renderer import Renderer
+    from simdata.render.weather import PRESETS, lighting, preset
 
     world, atlas, camera, snap, pose = _braking_scene(towns_dir)
     out = {}
@@ -177,7 +178,7 @@ def _staircase(slope: float, n: int = 48, ss: int = 8):
 
 @pytest.mark.parametrize("slope", [0.15, 0.5, 1.0, 3.0])
 def test_fxaa_brings_a_jagged_edge_closer_to_its_coverage(slope):
-    from simdata.antialias import fxaa
+    from simdata.render.antialias import fxaa
 
     hard, exact = _staircase(slope)
     smoothed = fxaa(hard)
@@ -189,8 +190,8 @@ def test_fxaa_brings_a_jagged_edge_closer_to_its_coverage(slope):
 
 
 def test_antialiasing_changes_rgb_only(towns_dir):
-    from simdata.render import Renderer
-    from simdata.weather import lighting, preset
+    from simdata.render.renderer import Renderer
+    from simdata.render.weather import lighting, preset
 
     world, atlas, camera, snap, pose = _braking_scene(towns_dir)
     frames = {}

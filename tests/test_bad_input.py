@@ -77,7 +77,9 @@ def _styles_with(tmp: Path, monkeypatch, old: str, new: str) -> None:
     text = (styles / "suburb.toml").read_text()
     assert old in text
     (styles / "suburb.toml").write_text(text.replace(old, new, 1))
-    monkeypatch.setattr("simdata.recipe.resources", type("R", (), {"files": staticmethod(lambda _: styles)}))
+    monkeypatch.setattr(
+        "simdata.town.recipe.resources", type("R", (), {"files": staticmethod(lambda _: styles)})
+    )
 
 
 # Each case prepares its bad input in tmp (a copy of the dataset is at ds, the good runs at

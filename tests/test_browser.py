@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 import pytest
 
-from simdata.generate import GenerateConfig, generate
-from simdata.view import view
+from simdata.dataset.generate import GenerateConfig, generate
+from simdata.dataset.view import view
 
 pytestmark = pytest.mark.slow
 CHECK = Path(__file__).resolve().parents[1] / "tools" / "check_page.py"

@@ -10,7 +10,8 @@ import pytest
 from simdata import classes
 from simdata.cli import main
 from simdata.dataset import EPISODE_JSON, FRAMES_JSONL, EpisodeWriter, depth_from_png, read_png
-from simdata.episode import RecordConfig, load_world, record_episode
+from simdata.dataset.record import RecordConfig, record_episode
+from simdata.world.kinds import load_world
 
 
 @pytest.fixture(scope="module")
@@ -56,9 +57,9 @@ def test_actors_are_listed_exactly_when_drawn_even_beside_the_camera(towns_dir, 
     from test_render import _car, _lane_view, _snap
 
     from simdata.camera import Camera
-    from simdata.episode import annotate
-    from simdata.render import Renderer
-    from simdata.weather import lighting, preset
+    from simdata.dataset.record import annotate
+    from simdata.render.renderer import Renderer
+    from simdata.render.weather import lighting, preset
 
     world, atlas, _ = world05
     camera = Camera(128, 64)

@@ -20,10 +20,11 @@ import cv2
 import numpy as np
 import pytest
 
-from simdata.check import check_dataset
 from simdata.cli import main
 from simdata.dataset import INFO_JSON, Dataset, EpisodeWriter, default_splits
-from simdata.generate import HOLD_ENV, GenerateConfig, generate
+from simdata.dataset.check import check_dataset
+from simdata.dataset.generate import GenerateConfig, generate
+from simdata.dataset.tasks import HOLD_ENV
 
 TINY = GenerateConfig(
     towns=2,
@@ -105,7 +106,7 @@ def _session(sid: int) -> list[tuple[int, str]]:
 
 def _held_run(out: Path, workers: int, hold: int) -> subprocess.Popen:
     """`simdata generate` of TINY in a session of its own, each recording process stopping
-    itself after `hold` frames (simdata.generate.HOLD_ENV)."""
+    itself after `hold` frames (simdata.dataset.tasks.HOLD_ENV)."""
     cmd = [sys.executable, "-m", "simdata.cli", "generate", *TINY_ARGS, "--out", str(out)]
     return subprocess.Popen(
         [*cmd, "--workers", str(workers), "-q"],
@@ -406,7 +407,7 @@ def test_bad_generate_arguments_are_named(tmp_path, capsys, args, message):
 def test_view_writes_a_page_with_an_h264_video_per_episode(reference, tmp_path):
     import av  # noqa: PLC0415
 
-    from simdata.view import view  # noqa: PLC0415
+    from simdata.dataset.view import view  # noqa: PLC0415
 
     out = _copy(reference, tmp_path)
     written = view(out)
@@ -520,7 +521,7 @@ def test_the_cityscapes_export_has_its_layout_names_and_label_table(reference, t
     from cityscapesscripts.helpers.csHelpers import getCsFileInfo  # noqa: PLC0415 - dev only
     from cityscapesscripts.helpers.labels import id2label  # noqa: PLC0415
 
-    from simdata.export import CITYSCAPES_LABELS, export  # noqa: PLC0415
+    from simdata.dataset.export import CITYSCAPES_LABELS, export  # noqa: PLC0415
 
     out = tmp_path / "cs"
     assert main(["export", str(reference), "--out", str(out)]) == 0
@@ -568,7 +569,7 @@ def test_the_cityscapes_export_has_its_layout_names_and_label_table(reference, t
 def test_the_official_cityscapes_evaluation_reads_the_export(reference, tmp_path):
     from cityscapesscripts.evaluation import evalPixelLevelSemanticLabeling as official  # noqa: PLC0415
 
-    from simdata.export import export  # noqa: PLC0415
+    from simdata.dataset.export import export  # noqa: PLC0415
 
     export(reference, tmp_path / "cs")
     truth = sorted(str(p) for p in (tmp_path / "cs" / "gtFine").glob("*/*/*_gtFine_labelIds.png"))
@@ -589,7 +590,7 @@ def test_the_official_cityscapes_evaluation_reads_the_export(reference, tmp_path
 
 
 def test_a_failing_export_leaves_nothing(reference, tmp_path, monkeypatch):
-    from simdata import export as export_module  # noqa: PLC0415
+    from simdata.dataset import export as export_module  # noqa: PLC0415
 
     calls = [0]
     real = export_module.write_png

@@ -7,15 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from simdata import classes, highway
+from simdata import classes
 from simdata.camera import Camera
 from simdata.dataset import read_png
-from simdata.episode import RecordConfig, load_world, record_episode
-from simdata.materials import build_atlas, build_materials
-from simdata.motorway import build_highway_world
-from simdata.recipe import get_style
-from simdata.towns import build_towns, plan_towns
-from simdata.weather import lighting, preset
+from simdata.dataset.record import RecordConfig, record_episode
+from simdata.render.weather import lighting, preset
+from simdata.town import highway
+from simdata.town.build import build_towns, plan_towns
+from simdata.town.recipe import get_style
+from simdata.world.kinds import load_world
+from simdata.world.materials import build_atlas, build_materials
+from simdata.world.motorway import build_highway_world
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +58,7 @@ def test_lanes_round_trip_through_lanes_json(motorway, tmp_path):
 
 
 def test_the_highway_renders_with_exact_classes_and_vehicles_on_their_pixels(motorway):
-    from simdata.render import Renderer
+    from simdata.render.renderer import Renderer
 
     lanes, snap = motorway
     recipe = get_style("motorway")
@@ -103,7 +105,7 @@ def test_a_roundabout_town_records_episodes_in_the_dataset_format(roundabout_tow
     town = roundabout_town
     assert (town / highway.LANES_FILE).is_file() and not (town / "net.net.xml").exists()
     world = load_world(town)
-    assert world[2]["highway_env"]["env_id"] == "roundabout-v1" and world[0].triangle_count() > 1000
+    assert world[2].highway_env["env_id"] == "roundabout-v1" and world[0].triangle_count() > 1000
     out = tmp_path / "episodes" / town.name / "ep000"
     config = RecordConfig(frames=3, width=128, height=64, weather="ClearNoon", warmup_s=1.0)
     record_episode(town, out, config, world=world)
@@ -118,7 +120,7 @@ def test_a_roundabout_town_records_episodes_in_the_dataset_format(roundabout_tow
 
 def test_bench_and_gallery_run_on_a_highway_town(roundabout_town, tmp_path):
     from simdata.bench import run_bench
-    from simdata.gallery import render_gallery
+    from simdata.dataset.gallery import render_gallery
 
     result = run_bench(size=(64, 32), frames=2, town_dir=roundabout_town, warmup_frames=0)
     assert result["town"] == "roundabout" and result["fps_sim_render"] > 0

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import sumolib
 
-from simdata.network import read_network
-from simdata.towns import NET_FILE
+from simdata.town.build import NET_FILE
+from simdata.town.network import read_network
 
 
 @pytest.fixture(scope="module", params=["town01", "town05"])

@@ -9,12 +9,12 @@ import pytest
 from shapely.geometry import Point
 from shapely.ops import unary_union
 
-from simdata import roadside
-from simdata.geometry import rect, strip
-from simdata.network import read_network
-from simdata.recipe import NetworkRecipe, get_style
-from simdata.traffic import PARKED_PREFIX, Simulation, parked_vehicles
-from simdata.world import Parts, plan_ground
+from simdata.town.network import read_network
+from simdata.town.recipe import NetworkRecipe, get_style
+from simdata.town.traffic import PARKED_PREFIX, Simulation, parked_vehicles
+from simdata.world import roadside
+from simdata.world.geometry import rect, strip
+from simdata.world.ground import Parts, plan_ground
 
 OLDTOWN = "town05"  # plan_towns(5) gives the fifth style, oldtown, to town05
 
@@ -94,7 +94,7 @@ def test_stop_and_yield_signs_stand_beside_the_road(towns_dir, town, monkeypatch
     # suburb: priority junctions of netgenerate; oldtown: of ours, with parking lanes
     net = read_network(towns_dir / town / "net.net.xml")
     signs = []
-    monkeypatch.setattr(roadside, "_sign", lambda parts, x, y, yaw, cell: signs.append((x, y, cell)))
+    monkeypatch.setattr(roadside, "add_sign", lambda parts, x, y, yaw, cell: signs.append((x, y, cell)))
     roadside._junction_signs(Parts(), net, np.random.default_rng(0))
     assert signs, "no stop or yield sign at any minor approach"
     assert {cell for *_, cell in signs} <= {roadside.SIGN_STOP, roadside.SIGN_YIELD}
@@ -104,7 +104,7 @@ def test_stop_and_yield_signs_stand_beside_the_road(towns_dir, town, monkeypatch
 
 
 def test_plain_towns_get_their_lights_by_the_speed_rule_not_by_their_parking(towns_dir, oldtown):
-    from simdata.plainnet import _node_id, plan_streets, signalised
+    from simdata.town.plainnet import _node_id, plan_streets, signalised
 
     info = json.loads((towns_dir / OLDTOWN / "town.json").read_text())
     recipe = get_style("oldtown").network

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from simdata.plainnet import _strongly_connected, plan_streets
-from simdata.recipe import get_style
+from simdata.town.plainnet import _strongly_connected, plan_streets
+from simdata.town.recipe import get_style
 
 
 def test_boulevard_arterials_have_more_lanes_and_speed():

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from simdata import recipe
-from simdata.recipe import Recipe, get_style, load_recipe, style_for, styles, town_seed
+from simdata.town import recipe
+from simdata.town.recipe import Recipe, get_style, load_recipe, style_for, styles, town_seed
 
 
 def test_registry_has_five_distinct_styles_in_order():

@@ -9,10 +9,10 @@ import pytest
 
 from simdata import classes
 from simdata.camera import Camera
-from simdata.episode import load_world
-from simdata.render import Renderer, RenderError, select_platform
-from simdata.traffic import PersonState, Snapshot, VehicleState
-from simdata.weather import lighting, preset
+from simdata.render.renderer import Renderer, RenderError, select_platform
+from simdata.render.weather import lighting, preset
+from simdata.snapshot import PersonState, Snapshot, VehicleState
+from simdata.world.kinds import load_world
 
 SKY = classes.ID["Sky"]
 
@@ -29,7 +29,7 @@ def scene(towns_dir):
 
 def _lane_view(towns_dir, min_length=40.0):
     """A camera pose at the start of a long straight driving lane, looking along it."""
-    from simdata.network import read_network
+    from simdata.town.network import read_network
 
     net = read_network(towns_dir / "town05" / "net.net.xml")
     for lane in sorted(net.driving_lanes(), key=lambda ln: -ln.length_m):
@@ -69,7 +69,7 @@ def test_platform_is_chosen_and_unknown_platform_is_named(monkeypatch):
 
 
 def test_no_working_platform_says_what_to_install(monkeypatch):
-    import simdata.render as render
+    import simdata.render.renderer as render
 
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
     monkeypatch.setattr(render, "_probe", lambda platform: False)
@@ -110,7 +110,7 @@ def test_vehicle_and_pedestrian_centres_land_on_their_classes(scene, towns_dir):
 
 def test_a_building_in_front_hides_a_car_in_labels_and_depth(scene, towns_dir):
     world, camera, renderer = scene
-    from simdata.network import read_network
+    from simdata.town.network import read_network
 
     net = read_network(towns_dir / "town05" / "net.net.xml")
     lane_points = np.concatenate([ln.shape for ln in net.driving_lanes()])

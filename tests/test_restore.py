@@ -11,10 +11,9 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from driveguard.checkpoint import load_restorer
 from driveguard.cli import main
 from driveguard.restore import export, pad16
-from driveguard.train import TrainConfig, train
+from driveguard.train import TrainConfig, load_restorer, train
 
 
 @pytest.fixture(scope="module")

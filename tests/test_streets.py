@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from simdata import actors
-from simdata.check import drive_summary, near_vehicle
 from simdata.dataset import FRAMES_JSONL
-from simdata.episode import RecordConfig, record_episode
-from simdata.towns import VTYPES
+from simdata.dataset.check import drive_summary, near_vehicle
+from simdata.dataset.record import RecordConfig, record_episode
+from simdata.town.build import VTYPES
+from simdata.world import actors
 
 KIND_SIZES = {
     kind: tuple(float(VTYPES[kind][a]) for a in ("length", "width", "height"))
@@ -118,9 +118,9 @@ def test_one_draw_per_shape_and_each_vehicle_wears_its_own_paint(towns_dir):
     from test_render import _car, _lane_view, _snap
 
     from simdata.camera import Camera
-    from simdata.episode import load_world
-    from simdata.render import Renderer, paint_code
-    from simdata.weather import lighting, preset
+    from simdata.render.renderer import Renderer, paint_code
+    from simdata.render.weather import lighting, preset
+    from simdata.world.kinds import load_world
 
     assert paint_code((1.0, 0.0, 0.0)) == 1 + 0xFF0000 and paint_code((0.0, 0.0, 0.0)) == 1.0
     world, atlas, _ = load_world(towns_dir / "town05")
@@ -151,7 +151,7 @@ def test_simdata_actors_draws_each_road_user(towns_dir, tmp_path):
     from simdata import classes
     from simdata.cli import main
     from simdata.dataset import read_png
-    from simdata.gallery import ACTOR_LINEUP
+    from simdata.dataset.gallery import ACTOR_LINEUP
 
     out = tmp_path / "actors.png"
     assert (
@@ -167,7 +167,7 @@ def test_simdata_actors_draws_each_road_user(towns_dir, tmp_path):
 
 
 def test_check_names_the_classes_a_split_lacks():
-    from simdata.check import Report, format_report
+    from simdata.dataset.check import Report, format_report
 
     report = Report(
         class_share={

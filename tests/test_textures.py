@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simdata import textures as tx
+from simdata.world import textures as tx
 
 TEXTURES = {
     "asphalt": tx.asphalt,

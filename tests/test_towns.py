@@ -7,10 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from simdata import sumo
-from simdata.network import read_network
-from simdata.recipe import STYLE_ORDER
-from simdata.towns import (
+from simdata.town import sumo
+from simdata.town.build import (
     NET_FILE,
     ROUTE_FILE,
     TOWN_JSON,
@@ -19,6 +17,8 @@ from simdata.towns import (
     plan_towns,
     read_town,
 )
+from simdata.town.network import read_network
+from simdata.town.recipe import STYLE_ORDER
 
 SUMO_GAME = sumo.sumo_home() / "tools" / "game"
 
@@ -56,15 +56,15 @@ def _tiny_osm(path: Path) -> Path:
 def test_every_style_builds_a_complete_town(towns_dir, number):
     town = towns_dir / f"town{number:02d}"
     info = read_town(town)
-    assert info["style"] == STYLE_ORDER[number - 1]
-    stats = info["stats"]
+    assert info.style == STYLE_ORDER[number - 1]
+    stats = info.stats
     assert stats["sidewalk_km"] > 1.0
     assert stats["crossings"] > 10
     assert stats["traffic_lights"] >= 3
     routes = stats["routes"]
     assert routes["passenger"] > 50 and routes["pedestrians"] > 50
     # routes cover the whole demand span, so traffic lasts for many minutes
-    duration = info["recipe"]["demand"]["duration_s"]
+    duration = info.recipe.demand.duration_s
     departs = [
         float(d)
         for d in re.findall(r'depart="([\d.]+)"', (town / ROUTE_FILE.format(kind="passenger")).read_text())
@@ -75,7 +75,7 @@ def test_every_style_builds_a_complete_town(towns_dir, number):
 
 
 def test_styles_differ_in_character(towns_dir):
-    stats = {read_town(t)["style"]: read_town(t)["stats"] for t in sorted(towns_dir.iterdir())}
+    stats = {read_town(t).style: read_town(t).stats for t in sorted(towns_dir.iterdir())}
     assert stats["boulevard"]["max_lanes"] == 3
     assert stats["downtown"]["signalised_junctions"] == stats["downtown"]["junctions"]
     assert stats["suburb"]["traffic_lights"] < 0.5 * stats["suburb"]["junctions"]
@@ -116,9 +116,9 @@ def test_rerun_keeps_complete_towns_and_refuses_other_recipes(tmp_path):
     other = plan_towns(5, seed=3)[4]
     with pytest.raises(FileExistsError, match="--overwrite"):
         build_town(other, tmp_path)
-    assert read_town(tmp_path / "town05")["seed"] == spec.seed  # untouched
+    assert read_town(tmp_path / "town05").seed == spec.seed  # untouched
     info, built = build_town(other, tmp_path, overwrite=True)
-    assert built and read_town(tmp_path / "town05")["seed"] == other.seed
+    assert built and read_town(tmp_path / "town05").seed == other.seed
     assert sorted(p.name for p in tmp_path.iterdir()) == ["town05"]
 
 
@@ -127,9 +127,9 @@ def test_imported_sumo_network_builds(tmp_path):
     [spec] = plan_towns(0, imports=[source])
     info, _ = build_town(spec, tmp_path)
     assert spec.id == "town01"
-    assert info["source"]["file"] == "ingolstadt.net.xml.gz"
-    assert info["stats"]["road_km"] > 1.0 and info["stats"]["sidewalk_km"] > 0.5
-    assert info["stats"]["routes"]["passenger"] > 0
+    assert info.source["file"] == "ingolstadt.net.xml.gz"
+    assert info.stats["road_km"] > 1.0 and info.stats["sidewalk_km"] > 0.5
+    assert info.stats["routes"]["passenger"] > 0
 
 
 def test_imported_osm_file_builds_with_sidewalks_and_crossings(tmp_path):
@@ -138,7 +138,7 @@ def test_imported_osm_file_builds_with_sidewalks_and_crossings(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     info, _ = build_town(spec, out)
-    assert info["style"] == "suburb"
+    assert info.style == "suburb"
     net = read_network(out / spec.id / NET_FILE)
     assert net.sidewalk_lanes() and net.crossings
     assert 0.7 < net.stats()["road_km"] < 3.0  # 6 streets of about 400 m

@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from simdata.traffic import Simulation, yaw_from_sumo_angle
+from simdata.snapshot import yaw_from_sumo_angle
+from simdata.town.traffic import Simulation
 
 STEPS = 600  # one minute at 0.1 s
 
@@ -127,7 +128,7 @@ def test_a_vehicle_already_driving_can_be_chosen_as_ego(towns_dir):
 
 
 def test_a_town_is_populated_from_the_first_step_and_keeps_its_population(towns_dir):
-    from simdata.network import read_network
+    from simdata.town.network import read_network
 
     net = read_network(towns_dir / "town01" / "net.net.xml")
     with Simulation(towns_dir / "town01", seed=2, warmup_s=1.0, vehicles_per_lane_km=10.0) as sim:

@@ -267,7 +267,7 @@ def test_cityscapes_frames_give_previous_frames_and_join_training(data, tmp_path
 
 def test_training_reads_a_simdata_dataset_exported_as_cityscapes(data, tmp_path):
     from driveguard.data import CityscapesFrames
-    from simdata.export import export
+    from simdata.dataset.export import export
 
     export(data, tmp_path / "cs")
     city = CityscapesFrames(tmp_path / "cs", "train", temporal=True, size=(64, 32))

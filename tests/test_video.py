@@ -1,11 +1,11 @@
-"""simdata.video: H.264 MP4s that browsers play, written whole or not at all."""
+"""simdata.dataset.video: H.264 MP4s that browsers play, written whole or not at all."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from simdata.video import VideoWriter, read_frames
+from simdata.dataset.video import VideoWriter, read_frames
 
 
 def _frames(n: int, h: int = 32, w: int = 48) -> list[np.ndarray]:

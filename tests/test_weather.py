@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from simdata.weather import (
+from simdata.render.weather import (
     PRESETS,
     DynamicWeather,
     Lighting,
@@ -262,7 +262,7 @@ def test_light_rain_on_a_tiny_image_has_no_streak_and_no_error():
 
 
 def test_the_sky_has_clouds_as_dense_as_the_cloudiness_a_sun_and_stars():
-    from simdata.weather import WeatherParameters, sky_details, sky_directions
+    from simdata.render.weather import WeatherParameters, sky_details, sky_directions
 
     # the upper half of a 256x128 view, looking up from 1.5 m: all sky
     pose = np.eye(4)

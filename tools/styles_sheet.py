@@ -19,7 +19,7 @@ import numpy as np
 
 from simdata import classes
 from simdata.dataset import write_png
-from simdata.gallery import render_gallery
+from simdata.dataset.gallery import render_gallery
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 

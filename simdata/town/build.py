@@ -19,11 +19,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from simdata import __version__, sumo
+from simdata import __version__
 from simdata.folders import move_into_place, staging_dir
-from simdata.network import read_network
-from simdata.plainnet import write_plain
-from simdata.recipe import (
+from simdata.town import highway, sumo
+from simdata.town.info import TOWN_JSON, TownInfo, read_town
+from simdata.town.network import read_network
+from simdata.town.plainnet import write_plain
+from simdata.town.recipe import (
     VEHICLE_CLASSES,
     NetworkRecipe,
     Recipe,
@@ -35,7 +37,6 @@ from simdata.recipe import (
 
 log = logging.getLogger(__name__)
 
-TOWN_JSON = "town.json"
 NET_FILE = "net.net.xml"
 SUMOCFG_FILE = "town.sumocfg"
 VTYPES_FILE = "vtypes.add.xml"
@@ -168,7 +169,7 @@ def _common_network_options(net: NetworkRecipe) -> list[str]:
 
 
 def _generated_network_options(net: NetworkRecipe, seed: int) -> list[str]:
-    # plain networks mark their signalised junctions themselves (simdata.plainnet.signalised)
+    # plain networks mark their signalised junctions themselves (simdata.town.plainnet.signalised)
     guess = (
         []
         if net.generator == "plain"
@@ -406,10 +407,8 @@ def _count_routes(folder: Path, route_files: list[str]) -> dict[str, int]:
     return counts
 
 
-def _build_highway_into(spec: TownSpec, folder: Path) -> dict[str, Any]:
+def _build_highway_into(spec: TownSpec, folder: Path) -> TownInfo:
     """A highway-env scene: its lanes (lanes.json) and town.json; highway-env runs its traffic."""
-    from simdata import highway, motorway  # noqa: PLC0415
-
     if spec.source is not None:
         raise ValueError(
             f"style {spec.recipe.name!r} is a highway-env scene; imported networks need a SUMO style"
@@ -420,17 +419,12 @@ def _build_highway_into(spec: TownSpec, folder: Path) -> dict[str, Any]:
     info = spec.identity()
     info["files"] = {"lanes": highway.LANES_FILE}
     info["highway_env"] = {"env_id": highway.env_id(layout.scenario), "config": layout.config()}
-    info["stats"] = motorway.lanes_stats(lanes)
+    info["stats"] = highway.lanes_stats(lanes)
     (folder / TOWN_JSON).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    return info
+    return TownInfo.from_dict(info)
 
 
-def is_highway_town(info: dict[str, Any]) -> bool:
-    """Whether a town.json describes a highway-env scene (no SUMO files)."""
-    return "highway_env" in info
-
-
-def _build_into(spec: TownSpec, folder: Path) -> dict[str, Any]:
+def _build_into(spec: TownSpec, folder: Path) -> TownInfo:
     if spec.recipe.network.is_highway:
         return _build_highway_into(spec, folder)
     build_network(spec, folder)
@@ -443,20 +437,10 @@ def _build_into(spec: TownSpec, folder: Path) -> dict[str, Any]:
     info["files"] = {"net": NET_FILE, "sumocfg": SUMOCFG_FILE, "vtypes": VTYPES_FILE, "routes": route_files}
     info["stats"] = {**network.stats(), "routes": _count_routes(folder, route_files)}
     (folder / TOWN_JSON).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    return info
+    return TownInfo.from_dict(info)
 
 
-def read_town(folder: Path) -> dict[str, Any]:
-    """Load a built town's town.json; raises if the folder is not a complete town."""
-    path = Path(folder) / TOWN_JSON
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"{folder} is not a built town (no {TOWN_JSON}); build it with `simdata towns --out DIR`"
-        )
-    return json.loads(path.read_text(encoding="utf-8"))
-
-
-def build_town(spec: TownSpec, out: Path, overwrite: bool = False) -> tuple[dict[str, Any], bool]:
+def build_town(spec: TownSpec, out: Path, overwrite: bool = False) -> tuple[TownInfo, bool]:
     """Build one town into out/<id>, atomically. Returns (town.json, whether it was built).
 
     A complete town of the same identity is kept as it is; one of another identity is
@@ -465,13 +449,11 @@ def build_town(spec: TownSpec, out: Path, overwrite: bool = False) -> tuple[dict
     final = out / spec.id
     if final.exists():
         try:
-            existing = read_town(final)
-        except (FileNotFoundError, json.JSONDecodeError):
-            existing = None
-        if existing is not None:
-            same = {k: existing.get(k) for k in spec.identity()} == spec.identity()
-            if same:
-                return existing, False
+            stored = json.loads((final / TOWN_JSON).read_text(encoding="utf-8"))
+        except (OSError, ValueError):  # no town.json, or not JSON: not a complete town
+            stored = None
+        if isinstance(stored, dict) and {k: stored.get(k) for k in spec.identity()} == spec.identity():
+            return read_town(final), False
         if not overwrite:
             raise FileExistsError(
                 f"{final} already holds a different town (other recipe, seed or version); "
@@ -504,8 +486,8 @@ def build_towns(
     out: Path,
     overwrite: bool = False,
     workers: int = 1,
-    on_done: Callable[[dict[str, Any], bool], None] | None = None,
-) -> list[dict[str, Any]]:
+    on_done: Callable[[TownInfo, bool], None] | None = None,
+) -> list[TownInfo]:
     """Build every town in `specs` under `out`, `workers` at a time; returns their town.json."""
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -513,7 +495,7 @@ def build_towns(
     check_writable(out)
     sumo.binary("netgenerate")  # fail before any work if SUMO is missing
 
-    def one(spec: TownSpec) -> dict[str, Any]:
+    def one(spec: TownSpec) -> TownInfo:
         info, built = build_town(spec, out, overwrite=overwrite)
         if on_done is not None:
             on_done(info, built)

@@ -2,7 +2,8 @@
 
 Pure geometry over the network model (no OpenGL). Everything is merged into one mesh per
 material per spatial tile, because draw calls, not triangles, dominate render time. What
-stands along the roads (buildings, vegetation, poles, signs) comes from simdata.roadside.
+stands along the roads (buildings, vegetation, poles, signs) comes from simdata.world.roadside;
+simdata.world.build puts the two together.
 """
 
 from __future__ import annotations
@@ -16,9 +17,8 @@ import shapely
 from shapely.geometry import LineString, Polygon, box
 from shapely.ops import unary_union
 
-from simdata.geometry import MeshData, add_flat, add_prism, add_walls, clean, rect, simplified, strip
-from simdata.network import Network
-from simdata.recipe import Recipe
+from simdata.town.network import Network
+from simdata.world.geometry import MeshData, add_flat, add_prism, add_walls, clean, rect, simplified, strip
 
 TILE_M = 128.0
 KERB_M = 0.15  # sidewalk height above the road
@@ -46,7 +46,7 @@ MATERIAL_CLASS = {
     "signal": "TrafficLight",
 }
 
-# atlas cells of each material (see simdata.materials)
+# atlas cells of each material (see simdata.world.materials)
 ROAD_CELLS = 4
 SIDEWALK_PAVING, SIDEWALK_KERB = 0, 1
 TERRAIN_GRASS, TERRAIN_SOIL = 0, 1
@@ -223,14 +223,14 @@ def _offset(shape: np.ndarray, distance_m: float) -> LineString | None:
     return out if isinstance(out, LineString) and not out.is_empty else None
 
 
-def _paint(parts: Parts, polygon: Polygon) -> None:
+def add_paint(parts: Parts, polygon: Polygon) -> None:
     if polygon.is_empty or polygon.area < 0.01:
         return
     c = polygon.centroid
     add_flat(parts.at("marking", c.x, c.y), polygon, MARKING_Z_M, uv_m=1.0)
 
 
-def _dashes(line: LineString, dash_m: float, gap_m: float, width_m: float) -> list[Polygon]:
+def dashes(line: LineString, dash_m: float, gap_m: float, width_m: float) -> list[Polygon]:
     out, s = [], gap_m / 2.0
     while s + dash_m <= line.length:
         seg = shapely.ops.substring(line, s, s + dash_m)
@@ -250,26 +250,26 @@ def build_markings(parts: Parts, network: Network, road: shapely.Geometry) -> No
         for right in lanes[:-1]:
             line = _offset(right.shape, right.width_m / 2.0)
             if line is not None:
-                for dash in _dashes(line, 3.0, 6.0, 0.12):
-                    _paint(parts, dash)
+                for dash in dashes(line, 3.0, 6.0, 0.12):
+                    add_paint(parts, dash)
         if any(network.lanes[lane].is_parking for lane in edge.lanes):
             # the parking lane's border: a solid line on the right of the driving lanes
             line = _offset(lanes[0].shape, -lanes[0].width_m / 2.0 + 0.1)
             if line is not None:
-                _paint(parts, line.buffer(0.06, cap_style="flat"))
+                add_paint(parts, line.buffer(0.06, cap_style="flat"))
         leftmost = lanes[-1]
         two_way = (edge.to_junction, edge.from_junction) in pairs
         # centre line: each direction paints just inside its own left border, giving a double line
         inset = 0.15 if two_way else 0.3
         line = _offset(leftmost.shape, leftmost.width_m / 2.0 - inset)
         if line is not None:
-            _paint(parts, line.buffer(0.06, cap_style="flat"))
+            add_paint(parts, line.buffer(0.06, cap_style="flat"))
     for stop in network.stop_lines:
         lane = network.lanes[stop.lane]
         direction = lane.shape[-1] - lane.shape[-2]
         yaw = math.atan2(direction[1], direction[0])
         centre = stop.centre - 0.4 * np.array([math.cos(yaw), math.sin(yaw)])
-        _paint(parts, rect(tuple(centre), 0.4, lane.width_m - 0.1, yaw))
+        add_paint(parts, rect(tuple(centre), 0.4, lane.width_m - 0.1, yaw))
     for crossing in network.crossings.values():
         line = LineString(crossing.shape)
         if line.length < 1.0:
@@ -280,26 +280,4 @@ def build_markings(parts: Parts, network: Network, road: shapely.Geometry) -> No
             p = line.interpolate(s)
             stripe = rect((p.x, p.y), 0.5, crossing.width_m * 0.9, yaw).intersection(road)
             for piece in clean(stripe):
-                _paint(parts, piece)
-
-
-def build_world(network: Network, recipe: Recipe, seed: int = 0) -> World:
-    """The whole static world of a town."""
-    from simdata import roadside  # noqa: PLC0415 - roadside imports this module's helpers
-
-    parts = Parts()
-    ground = plan_ground(network)
-    build_surfaces(parts, ground, seed)
-    build_markings(parts, network, ground.road)
-    furniture = roadside.build_roadside(parts, network, ground, recipe, seed)
-    meshes = {key: mesh for key, mesh in parts.meshes.items() if not mesh.empty}
-    xmin, ymin, xmax, ymax = ground.area.bounds
-    return World(
-        parts=meshes,
-        bounds=(xmin, ymin, xmax, ymax),
-        lamps=furniture.lamps,
-        signals=furniture.signals,
-        buildings=furniture.buildings,
-        seed=seed,
-        raised=ground.sidewalk,
-    )
+                add_paint(parts, piece)

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from simdata.dataset.tasks import record_task
 from simdata.folders import move_into_place, staging_dir
 
 
@@ -52,7 +53,6 @@ def episode_task(
     town_files: dict[str, bytes], town_name: str, config: dict[str, Any], split: str
 ) -> dict[str, bytes]:
     """Record one episode from shipped town files; returns the episode's files."""
-    from simdata.generate import record_task  # noqa: PLC0415
 
     with tempfile.TemporaryDirectory(prefix="simdata-task-") as scratch:
         town_dir = Path(scratch) / town_name

@@ -41,7 +41,7 @@ def _rerun():
 
 
 def _log_town(rr, rec, prefix: str, root: Path, town: str) -> None:
-    from simdata.view import town_roads  # noqa: PLC0415 - reads SUMO or highway-env roads
+    from simdata.dataset.view import town_roads  # noqa: PLC0415 - reads SUMO or highway-env roads
 
     roads, walks, junctions = town_roads(root, town)
 

@@ -15,16 +15,11 @@ from typing import Any
 import numpy as np
 
 from simdata import __version__
-from simdata.antialias import ANTIALIAS_MODES
 from simdata.camera import Camera
 from simdata.dataset import EpisodeWriter
-from simdata.materials import build_atlas, build_materials
-from simdata.network import read_network
-from simdata.recipe import Recipe
-from simdata.towns import NET_FILE, SUMOCFG_FILE, is_highway_town, read_town
-from simdata.traffic import Simulation
-from simdata.weather import PRESETS, DynamicWeather, WeatherParameters, lighting, preset
-from simdata.world import World, build_world
+from simdata.render.antialias import ANTIALIAS_MODES
+from simdata.render.weather import PRESETS, DynamicWeather, WeatherParameters, lighting, preset
+from simdata.world.kinds import kind_of, load_world, open_traffic
 
 
 @dataclass(frozen=True)
@@ -44,7 +39,7 @@ class RecordConfig:
     seed: int = 0
     # traffic runs this long before the first frame, so the streets are busy
     warmup_s: float = 120.0
-    # how the colour pass is anti-aliased: fxaa | msaa | none (simdata.render); labels,
+    # how the colour pass is anti-aliased: fxaa | msaa | none (simdata.render.renderer); labels,
     # depth and instances are exact whichever
     antialias: str = "fxaa"
 
@@ -84,62 +79,8 @@ class RecordConfig:
         return lambda _t: fixed
 
 
-def check_town(town_dir: Path) -> dict[str, Any]:
-    """town.json of a complete town folder; names what is missing otherwise."""
-    town_dir = Path(town_dir)
-    if not town_dir.is_dir():
-        raise FileNotFoundError(f"town folder {town_dir} does not exist; build towns with `simdata towns`")
-    info = read_town(town_dir)
-    needed = (
-        list(info["files"].values())
-        if is_highway_town(info)
-        else [NET_FILE, SUMOCFG_FILE, *info.get("files", {}).get("routes", [])]
-    )
-    missing = [name for name in needed if not (town_dir / name).is_file()]
-    if missing:
-        raise FileNotFoundError(
-            f"town folder {town_dir} lacks {', '.join(missing)}; rebuild it with `simdata towns --overwrite`"
-        )
-    return info
-
-
-def load_world(town_dir: Path) -> tuple[World, Any, dict[str, Any]]:
-    """The static world, the texture atlas and town.json of a built town."""
-    info = check_town(town_dir)
-    recipe = Recipe.from_dict(info["recipe"])
-    if is_highway_town(info):
-        from simdata.highway import LANES_FILE, read_lanes  # noqa: PLC0415
-        from simdata.motorway import build_highway_world  # noqa: PLC0415
-
-        world = build_highway_world(read_lanes(Path(town_dir) / LANES_FILE), recipe, seed=info["seed"])
-    else:
-        world = build_world(read_network(Path(town_dir) / NET_FILE), recipe, seed=info["seed"])
-    atlas = build_atlas(build_materials(recipe, seed=info["seed"]))
-    return world, atlas, info
-
-
-HIGHWAY_WARMUP_S = 3.0  # highway-env's traffic starts spread out: a long warm-up only drives away
-# the last part of a town's warm-up that the ego drives in its traffic, so at frame 0 it is
-# moving, in traffic, somewhere its route took it
-EGO_WARMUP_S = 30.0
 EGO_START_SPEED_MPS, EGO_WAIT_S = 3.0, 40.0
 TURN_SHARE = 0.6
-
-
-def open_traffic(town_dir: Path, info: dict[str, Any], seed: int, step_length_s: float, warmup_s: float):
-    """The traffic of a town: SUMO's Simulation, or highway-env's for a highway scene."""
-    if is_highway_town(info):
-        from simdata.highway import HighwayTraffic  # noqa: PLC0415
-
-        layout = Recipe.from_dict(info["recipe"]).network.layout
-        return HighwayTraffic(
-            layout.scenario,
-            config=layout.config(),
-            seed=seed,
-            step_length_s=step_length_s,
-            warmup_s=min(warmup_s, HIGHWAY_WARMUP_S),
-        )
-    return Simulation(town_dir, seed=seed, step_length_s=step_length_s, warmup_s=warmup_s)
 
 
 def _box_corners(center, size, yaw: float) -> np.ndarray:
@@ -220,14 +161,14 @@ def record_episode(
     world: tuple | None = None,
 ) -> Path:
     """Run a town's traffic with an ego and write one episode folder in format v2."""
-    from simdata.render import Renderer  # noqa: PLC0415 - keeps OpenGL out of everything else
+    from simdata.render.renderer import Renderer  # noqa: PLC0415 - keeps OpenGL out of everything else
 
     town_dir, out_dir = Path(town_dir), Path(out_dir)
     static, atlas, info = world if world is not None else load_world(town_dir)
     camera = config.camera()
     weather_at = config.weather_at()
     dt = 1.0 / config.fps
-    ego_warmup_s = 0.0 if is_highway_town(info) else min(EGO_WARMUP_S, config.warmup_s)
+    ego_warmup_s = min(kind_of(info).ego_warmup_s, config.warmup_s)
     with (
         open_traffic(town_dir, info, config.seed, dt, config.warmup_s - ego_warmup_s) as sim,
         Renderer(static, atlas, camera, antialias=config.antialias) as renderer,
@@ -286,7 +227,7 @@ def record_episode(
         )
         return writer.finish(
             {
-                "town": info["id"],
+                "town": info.id,
                 "split": split,
                 "seed": config.seed,
                 "fps": config.fps,
@@ -295,7 +236,7 @@ def record_episode(
                 "generator_version": __version__,
                 "camera": camera.to_dict(),
                 "config": asdict(config),
-                "town_seed": info["seed"],
-                "style": info["style"],
+                "town_seed": info.seed,
+                "style": info.style,
             }
         )

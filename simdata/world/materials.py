@@ -1,7 +1,7 @@
 """The materials of a town's world: one texture atlas built from procedural textures, and surface properties.
 
 Every material owns a run of cells in a single ATLAS_GRID x ATLAS_GRID atlas (see
-simdata.geometry), so the whole static world of a tile is one draw call. Each material
+simdata.world.geometry), so the whole static world of a tile is one draw call. Each material
 also says how rough it is, how much wetness darkens it, and which cells glow at night
 (windows, lamps). No OpenGL here; the renderer uploads the result.
 """
@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from simdata import textures
-from simdata.geometry import ATLAS_GRID
-from simdata.recipe import Recipe
-from simdata.roadside import FACADE_CELLS, SIGN_SPEEDS_KMH
-from simdata.world import MATERIAL_CLASS
+from simdata.town.recipe import Recipe
+from simdata.world import textures
+from simdata.world.geometry import ATLAS_GRID
+from simdata.world.ground import MATERIAL_CLASS
+from simdata.world.roadside import FACADE_CELLS, SIGN_SPEEDS_KMH
 
 CELL_PX = 128
 
@@ -177,7 +177,7 @@ def build_materials(recipe: Recipe, seed: int = 0) -> dict[str, MaterialSpec]:
         solid((255, 170, 20)),
         solid((40, 255, 120)),
     ]
-    # head and tail lamps glow only when a vehicle's pose switches them on (simdata.render)
+    # head and tail lamps glow only when a vehicle's pose switches them on (simdata.render.renderer)
     actor_glow = (
         [dark] * 3
         + [solid((255, 250, 235)), solid((255, 30, 20))]

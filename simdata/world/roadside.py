@@ -15,11 +15,11 @@ from shapely.geometry.polygon import orient
 from shapely.prepared import prep
 from shapely.strtree import STRtree
 
-from simdata.geometry import add_box, add_cylinder, add_prism, add_sphere, rect
-from simdata.network import Network
-from simdata.recipe import Recipe
-from simdata.traffic import parking_tree_spots
-from simdata.world import KERB_M, Ground, Parts, SignalHead
+from simdata.town.network import Network
+from simdata.town.recipe import Recipe
+from simdata.town.traffic import parking_tree_spots
+from simdata.world.geometry import add_box, add_cylinder, add_prism, add_sphere, rect
+from simdata.world.ground import KERB_M, Ground, Parts, SignalHead
 
 FACADE_CELLS = 12  # building cells 0..11 are facades, 12..13 roofs
 ROOF_CELLS = (12, 13)
@@ -175,7 +175,7 @@ def _lot_front(
 
 
 # -- vegetation ---------------------------------------------------------------------------
-def _tree(parts: Parts, x: float, y: float, rng: np.random.Generator, scale: float = 1.0) -> None:
+def add_tree(parts: Parts, x: float, y: float, rng: np.random.Generator, scale: float = 1.0) -> None:
     mesh = parts.at("vegetation", x, y)
     trunk_h = float(rng.uniform(2.2, 3.5)) * scale
     add_cylinder(
@@ -217,7 +217,7 @@ def _points_along(line: LineString, spacing_m: float, offset_m: float) -> list[t
 
 
 # -- poles --------------------------------------------------------------------------------
-def _street_lamp(parts: Parts, x: float, y: float, arm_yaw: float) -> tuple[float, float, float]:
+def add_street_lamp(parts: Parts, x: float, y: float, arm_yaw: float) -> tuple[float, float, float]:
     """A 7 m lamp post with an arm over the road; returns the lamp head position."""
     pole = parts.at("pole", x, y)
     add_cylinder(pole, (x, y, 0.0), 0.09, 7.0, sections=6)
@@ -229,7 +229,7 @@ def _street_lamp(parts: Parts, x: float, y: float, arm_yaw: float) -> tuple[floa
     return (float(head[0]), float(head[1]), 6.75)
 
 
-def _sign(parts: Parts, x: float, y: float, facing_yaw: float, cell: int) -> None:
+def add_sign(parts: Parts, x: float, y: float, facing_yaw: float, cell: int) -> None:
     """A sign post with its plate facing `facing_yaw` (towards the traffic it is for)."""
     add_cylinder(parts.at("pole", x, y), (x, y, 0.0), 0.045, 2.6, sections=6)
     sign = parts.at("sign", x, y)
@@ -326,7 +326,7 @@ def _junction_signs(parts: Parts, network: Network, rng: np.random.Generator) ->
         right = np.array([fwd[1], -fwd[0]])
         p = stop.right + right * (1.2 + _parking_m(network, edge.id)) - fwd * 1.5
         cell = SIGN_STOP if junction.type == "allway_stop" or rng.random() < 0.6 else SIGN_YIELD
-        _sign(parts, float(p[0]), float(p[1]), yaw + math.pi, cell)
+        add_sign(parts, float(p[0]), float(p[1]), yaw + math.pi, cell)
 
 
 def _speed_signs(parts: Parts, network: Network, recipe: Recipe, rng: np.random.Generator) -> None:
@@ -349,7 +349,7 @@ def _speed_signs(parts: Parts, network: Network, recipe: Recipe, rng: np.random.
         )
         at = np.array([p.x, p.y]) + right * offset
         kmh = min(SIGN_SPEEDS_KMH, key=lambda v: abs(v - lane.speed_mps * 3.6))
-        _sign(parts, float(at[0]), float(at[1]), yaw + math.pi, 3 + SIGN_SPEEDS_KMH.index(kmh))
+        add_sign(parts, float(at[0]), float(at[1]), yaw + math.pi, 3 + SIGN_SPEEDS_KMH.index(kmh))
 
 
 def build_roadside(parts: Parts, network: Network, ground: Ground, recipe: Recipe, seed: int) -> Furniture:
@@ -376,7 +376,7 @@ def build_roadside(parts: Parts, network: Network, ground: Ground, recipe: Recip
         kerb = LineString(lane.shape).offset_curve(lane.width_m / 2.0 - 0.35)
         if isinstance(kerb, LineString) and kerb.length > 8.0:
             for x, y, yaw in _points_along(kerb, rs.lamp_spacing_m, rs.lamp_spacing_m / 2.0):
-                lamps.append(_street_lamp(parts, x, y, yaw + math.pi / 2))
+                lamps.append(add_street_lamp(parts, x, y, yaw + math.pi / 2))
         if rs.tree_spacing_m > 0:
             # wide sidewalks get trees near the kerb; narrow ones behind, in the setback
             offset = lane.width_m / 2.0 - 0.9 if lane.width_m >= 3.0 else -(lane.width_m / 2.0 + 1.3)
@@ -384,7 +384,7 @@ def build_roadside(parts: Parts, network: Network, ground: Ground, recipe: Recip
             if isinstance(line, LineString) and line.length > 8.0:
                 for x, y, _ in _points_along(line, rs.tree_spacing_m, rs.tree_spacing_m * 0.25):
                     if free(x, y, 1.5):
-                        _tree(parts, x, y, rng, scale=0.9)
+                        add_tree(parts, x, y, rng, scale=0.9)
     for lane_id, spots in sorted(parking_tree_spots(network, rs.parking_tree_spacing_m).items()):
         line = LineString(network.lanes[lane_id].shape)
         for at in spots:
@@ -397,7 +397,7 @@ def build_roadside(parts: Parts, network: Network, ground: Ground, recipe: Recip
                 (1.4, 1.4, KERB_M),
                 math.atan2(q.y - p.y, q.x - p.x),
             )
-            _tree(parts, p.x, p.y, rng, scale=0.8)
+            add_tree(parts, p.x, p.y, rng, scale=0.8)
     for lot in open_lots:
         n = rng.poisson(rs.garden_tree_density * lot.area / 1000.0 + 0.3)
         minx, miny, maxx, maxy = lot.bounds
@@ -405,7 +405,7 @@ def build_roadside(parts: Parts, network: Network, ground: Ground, recipe: Recip
         for _ in range(int(n)):
             x, y = rng.uniform(minx, maxx), rng.uniform(miny, maxy)
             if inside.contains(Point(x, y)):
-                _tree(parts, float(x), float(y), rng)
+                add_tree(parts, float(x), float(y), rng)
     signals = _signals(parts, network, rng)
     _junction_signs(parts, network, rng)
     _speed_signs(parts, network, recipe, rng)

@@ -14,14 +14,22 @@ from functools import lru_cache
 import numpy as np
 from shapely.geometry import Polygon
 
-from simdata.geometry import MeshData, add_box, add_cylinder, add_prism, add_sphere, orient_each, transform
+from simdata.world.geometry import (
+    MeshData,
+    add_box,
+    add_cylinder,
+    add_prism,
+    add_sphere,
+    orient_each,
+    transform,
+)
 
 VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "shadow", "rider", "skin")
 TWO_WHEELERS = ("bicycle", "motorcycle")
 VEHICLE_KINDS = ("passenger", "van", "bus", "truck", *TWO_WHEELERS)
 PERSON_PARTS = ("shirt", "trousers", "skin")
 # Lamps glow in the colour pass only, chosen per vehicle by bits of its pose (see
-# simdata.render): the same geometry is drawn lit or unlit, so weather and braking never
+# simdata.render.renderer): the same geometry is drawn lit or unlit, so weather and braking never
 # change labels or depth.
 HEADLIGHTS_ON, TAILLIGHTS_ON = 1, 2
 # the body stops this far inside each end of the vehicle's 3D box, and the lamps stand

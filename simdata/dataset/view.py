@@ -11,10 +11,11 @@ from typing import Any
 import cv2
 import numpy as np
 
-from simdata.check import STREET_LINES, Report, check_dataset, format_report
 from simdata.dataset import SPLITS, TOWNS_DIR, Dataset, EpisodeRef
-from simdata.gallery import panel
-from simdata.video import VideoWriter
+from simdata.dataset.check import STREET_LINES, Report, check_dataset, format_report
+from simdata.dataset.panels import panel
+from simdata.dataset.video import VideoWriter
+from simdata.town.info import read_town
 
 VIEW_DIR = "view"
 VIDEO_WIDTH = 768  # px on the page: RGB | labels | depth, each 256 wide
@@ -69,17 +70,10 @@ def _png64(rgb: np.ndarray, fmt: str = ".png") -> str:
 def town_roads(root: Path, town: str) -> tuple[list, list, list]:
     """A dataset town's driving lanes and sidewalks as (centre line (N, 2+), width m), and its
     junction polygons, in the world frame (a SUMO town or a highway-env scene)."""
-    from simdata.highway import LANES_FILE, read_lanes  # noqa: PLC0415
-    from simdata.network import read_network  # noqa: PLC0415
+    from simdata.world.kinds import kind_of  # noqa: PLC0415 - the page loads no 3D world until it draws a map
 
     folder = root / TOWNS_DIR / town
-    if (folder / LANES_FILE).is_file():  # a highway-env scene
-        return [(lane.centre, lane.width_m) for lane in read_lanes(folder / LANES_FILE)], [], []
-    net = read_network(folder / "net.net.xml")
-    roads = [(lane.shape, lane.width_m) for lane in net.driving_lanes()]
-    walks = [(lane.shape, lane.width_m) for lane in net.sidewalk_lanes()]
-    junctions = [j.polygon for j in net.junctions.values() if len(j.polygon) >= 3]
-    return roads, walks, junctions
+    return kind_of(read_town(folder)).roads(folder)
 
 
 def town_map(root: Path, town: str, episodes: list[EpisodeRef], size_px: int = 420) -> np.ndarray:

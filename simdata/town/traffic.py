@@ -16,21 +16,17 @@ every snapshot lists them after the moving vehicles, with `parked` set.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
 import numpy as np
 from shapely.geometry import LineString
 
-from simdata.network import Network, read_network
-from simdata.recipe import VEHICLE_CLASSES, Recipe
-from simdata.towns import NET_FILE, SUMOCFG_FILE, VTYPES, read_town
-
-# SUMO's signal bits (TraCI VEH_SIGNAL_*).
-SIGNAL_BLINKER_RIGHT = 1 << 0
-SIGNAL_BLINKER_LEFT = 1 << 1
-SIGNAL_BRAKELIGHT = 1 << 3
+from simdata.snapshot import PersonState, Snapshot, VehicleState, yaw_from_sumo_angle
+from simdata.town.build import NET_FILE, SUMOCFG_FILE, VTYPES
+from simdata.town.info import read_town
+from simdata.town.network import Network, read_network
+from simdata.town.recipe import VEHICLE_CLASSES
 
 EGO_ID = "ego"
 _STUCK_AFTER_S = 20.0
@@ -53,45 +49,6 @@ def _import_libsumo():
             "`pip install libsumo==1.28.0` in the active environment"
         ) from err
     return libsumo
-
-
-def yaw_from_sumo_angle(angle_deg: float) -> float:
-    """SUMO's compass angle (0 = north, clockwise) to a yaw in radians (0 = east, CCW)."""
-    return math.radians(90.0 - angle_deg)
-
-
-@dataclass(frozen=True)
-class VehicleState:
-    """A vehicle as a 3D box standing on the road (z = 0 is the road surface)."""
-
-    id: str
-    # the vType id: passenger | van | bus | truck (or an imported type)
-    type: str
-    vclass: str
-    # box centre (x, y, z) [m]
-    center: tuple[float, float, float]
-    # heading [rad], 0 = east, counter-clockwise
-    yaw_rad: float
-    length_m: float
-    width_m: float
-    height_m: float
-    speed_mps: float
-    # SUMO's signal bit field
-    signals: int
-    # standing on a parking lane for the whole run (not in SUMO)
-    parked: bool = False
-
-    @property
-    def braking(self) -> bool:
-        return bool(self.signals & SIGNAL_BRAKELIGHT)
-
-    @property
-    def blinker_left(self) -> bool:
-        return bool(self.signals & SIGNAL_BLINKER_LEFT)
-
-    @property
-    def blinker_right(self) -> bool:
-        return bool(self.signals & SIGNAL_BLINKER_RIGHT)
 
 
 def parking_tree_spots(network: Network, spacing_m: float) -> dict[str, list[float]]:
@@ -155,30 +112,6 @@ def parked_vehicles(
     return tuple(out)
 
 
-@dataclass(frozen=True)
-class PersonState:
-    """A pedestrian standing or walking."""
-
-    id: str
-    # position on the ground (x, y) [m]
-    position: tuple[float, float]
-    # heading [rad], 0 = east, counter-clockwise
-    yaw_rad: float
-    speed_mps: float
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """Everything that moves, at one simulation time."""
-
-    time_s: float
-    vehicles: tuple[VehicleState, ...]
-    persons: tuple[PersonState, ...]
-    # traffic-light id -> state string; character i is link i (r, y, g, G, ...)
-    lights: dict[str, str]
-    ego: VehicleState | None
-
-
 class Simulation:
     """One town's traffic. Only one can run per process (libsumo is a singleton).
 
@@ -216,24 +149,19 @@ class Simulation:
             raise RuntimeError(
                 "a Simulation is already running in this process (libsumo allows one); close it first"
             )
-        recipe = Recipe.from_dict(info["recipe"]) if "recipe" in info else None
-        demand = recipe.demand if recipe is not None else None
+        recipe = info.recipe
         if vehicles_per_lane_km is None:
-            vehicles_per_lane_km = demand.vehicles_per_lane_km if demand is not None else 0.0
+            vehicles_per_lane_km = recipe.demand.vehicles_per_lane_km
         if vehicles_per_lane_km < 0:
             raise ValueError(f"vehicles_per_lane_km must be >= 0, got {vehicles_per_lane_km}")
         self.town_dir = town_dir
         self.step_length_s = step_length_s
         self.network = read_network(town_dir / NET_FILE)
-        self.parked = (
-            parked_vehicles(
-                self.network,
-                recipe.demand.parked_share,
-                seed,
-                parking_tree_spots(self.network, recipe.roadside.parking_tree_spacing_m),
-            )
-            if recipe is not None
-            else ()
+        self.parked = parked_vehicles(
+            self.network,
+            recipe.demand.parked_share,
+            seed,
+            parking_tree_spots(self.network, recipe.roadside.parking_tree_spacing_m),
         )
         self._rng = np.random.default_rng(seed)
         self._sumo = _import_libsumo()
@@ -267,8 +195,8 @@ class Simulation:
         )
         Simulation._active = self
         self._lights = tuple(self._sumo.trafficlight.getIDList())
-        if vehicles_per_lane_km > 0 and demand is not None:
-            self._populate(vehicles_per_lane_km, demand)
+        if vehicles_per_lane_km > 0:
+            self._populate(vehicles_per_lane_km, recipe.demand)
         self.drive(warmup_s)
 
     def _populate(self, per_lane_km: float, demand) -> None:

@@ -1,7 +1,7 @@
 """The static 3D world of a highway-env scene: carriageway, paint, guard rails, verges, trees, lamps, signs.
 
-Pure geometry over simdata.highway's lanes (no OpenGL, no highway_env), built into the same
-World of merged per-tile meshes as a SUMO town, so simdata.render draws it with no special
+Pure geometry over simdata.town.highway's lanes (no OpenGL, no highway_env), built into the same
+World of merged per-tile meshes as a SUMO town, so simdata.render.renderer draws it with no special
 case. Lane borders are painted as highway-env declares them (striped or continuous).
 """
 
@@ -15,11 +15,11 @@ from shapely.geometry.polygon import orient
 from shapely.ops import substring, unary_union
 from shapely.prepared import prep
 
-from simdata.geometry import add_box, polygons
-from simdata.highway import RoadLane
-from simdata.recipe import Recipe
-from simdata.roadside import SIGN_SPEEDS_KMH, _sign, _street_lamp, _tree
-from simdata.world import ROAD_CELLS, TERRAIN_GRASS, Parts, World, _dashes, _paint, add_flat_skirted
+from simdata.town.highway import SCENE_MARGIN_M, RoadLane
+from simdata.town.recipe import Recipe
+from simdata.world.geometry import add_box, polygons
+from simdata.world.ground import ROAD_CELLS, TERRAIN_GRASS, Parts, World, add_flat_skirted, add_paint, dashes
+from simdata.world.roadside import SIGN_SPEEDS_KMH, add_sign, add_street_lamp, add_tree
 
 SHOULDER_M = 1.5  # paved beyond the outermost lane line
 RAIL_OFFSET_M = 0.7  # guard rail this far outside the paved edge
@@ -27,7 +27,6 @@ RAIL_HEIGHT_M = (0.55, 0.9)  # bottom and top of the beam
 POST_SPACING_M = 4.0
 PIECE_M = 16.0  # long beams are cut into pieces so each lands in its own tile
 VERGE_M = 8.0  # no trees closer to the paved edge than this
-MARGIN_M = 160.0  # terrain reaches this far beyond the road
 
 
 def _line(points: np.ndarray) -> LineString | None:
@@ -44,14 +43,14 @@ def build_markings(parts: Parts, lanes: list[RoadLane]) -> None:
             if line is None:
                 continue
             if kind == "striped":
-                for dash in _dashes(line, 6.0 if fast else 3.0, 12.0 if fast else 6.0, 0.15):
-                    _paint(parts, dash)
+                for dash in dashes(line, 6.0 if fast else 3.0, 12.0 if fast else 6.0, 0.15):
+                    add_paint(parts, dash)
             else:
                 # split long lines so each piece is drawn with the tile it lies in
                 n = max(1, int(math.ceil(line.length / PIECE_M)))
                 for k in range(n):
                     piece = substring(line, k * line.length / n, (k + 1) * line.length / n)
-                    _paint(parts, piece.buffer(0.1, cap_style="flat"))
+                    add_paint(parts, piece.buffer(0.1, cap_style="flat"))
 
 
 def _rings(area) -> list[LineString]:
@@ -103,7 +102,7 @@ def build_highway_world(lanes: list[RoadLane], recipe: Recipe, seed: int = 0) ->
     lanes_area = unary_union([Polygon(np.vstack([lane.left, lane.right[::-1]])).buffer(0) for lane in lanes])
     paved = lanes_area.buffer(SHOULDER_M, join_style="round", quad_segs=4)
     xmin, ymin, xmax, ymax = paved.bounds
-    area = box(xmin - MARGIN_M, ymin - MARGIN_M, xmax + MARGIN_M, ymax + MARGIN_M)
+    area = box(xmin - SCENE_MARGIN_M, ymin - SCENE_MARGIN_M, xmax + SCENE_MARGIN_M, ymax + SCENE_MARGIN_M)
     road_cell = int(rng.integers(ROAD_CELLS))  # one asphalt for the whole road: no patches at tile borders
     for tile, piece in parts.split(paved):
         add_flat_skirted(parts.meshes[("road", tile)], piece, 0.0, uv_m=8.0, cell=road_cell)
@@ -118,14 +117,14 @@ def build_highway_world(lanes: list[RoadLane], recipe: Recipe, seed: int = 0) ->
     outer = [lane for lane in lanes if lane.right_line == "continuous"]
     for lane in outer:
         for x, y, yaw in _outer_points(lane, SHOULDER_M + RAIL_OFFSET_M + 1.2, rs.lamp_spacing_m, 10.0, near):
-            lamps.append(_street_lamp(parts, x, y, yaw + math.pi / 2))
+            lamps.append(add_street_lamp(parts, x, y, yaw + math.pi / 2))
         if rs.signs_per_km > 0:
             kmh = min(SIGN_SPEEDS_KMH, key=lambda v: abs(v - lane.speed_mps * 3.6))
             spacing = 1000.0 / rs.signs_per_km
             for x, y, yaw in _outer_points(
                 lane, SHOULDER_M + RAIL_OFFSET_M + 2.0, spacing, spacing / 3, near
             ):
-                _sign(parts, x, y, yaw + math.pi, 3 + SIGN_SPEEDS_KMH.index(kmh))
+                add_sign(parts, x, y, yaw + math.pi, 3 + SIGN_SPEEDS_KMH.index(kmh))
     # woods and single trees on the verges: denser away from the road
     keep_off = prep(paved.buffer(VERGE_M))
     n_trees = int(rng.poisson(max(rs.garden_tree_density, 0.0) * terrain.area / 1000.0))
@@ -135,7 +134,7 @@ def build_highway_world(lanes: list[RoadLane], recipe: Recipe, seed: int = 0) ->
             float(rng.uniform(area.bounds[1], area.bounds[3])),
         )
         if not keep_off.contains(Point(x, y)):
-            _tree(parts, x, y, rng, scale=float(rng.uniform(0.9, 1.4)))
+            add_tree(parts, x, y, rng, scale=float(rng.uniform(0.9, 1.4)))
     meshes = {key: mesh for key, mesh in parts.meshes.items() if not mesh.empty}
     return World(
         parts=meshes,
@@ -145,26 +144,3 @@ def build_highway_world(lanes: list[RoadLane], recipe: Recipe, seed: int = 0) ->
         buildings=[],
         seed=seed,
     )
-
-
-def lanes_stats(lanes: list[RoadLane]) -> dict[str, float | int]:
-    """Size of a highway-env scene in the numbers of simdata.network.Network.stats."""
-    xs = np.concatenate([lane.centre[:, 0] for lane in lanes])
-    ys = np.concatenate([lane.centre[:, 1] for lane in lanes])
-    edges: dict[tuple[str, str], list[RoadLane]] = {}
-    for lane in lanes:
-        edges.setdefault(lane.key[:2], []).append(lane)
-    return {
-        "road_km": round(sum(max(ln.length_m for ln in e) for e in edges.values()) / 1000.0, 3),
-        "lane_km": round(sum(lane.length_m for lane in lanes) / 1000.0, 3),
-        "sidewalk_km": 0.0,
-        "junctions": 0,
-        "signalised_junctions": 0,
-        "traffic_lights": 0,
-        "crossings": 0,
-        "max_lanes": max(len(e) for e in edges.values()),
-        "routes": {},
-        "area_km2": round(
-            float((xs.max() - xs.min() + 2 * MARGIN_M) * (ys.max() - ys.min() + 2 * MARGIN_M)) / 1e6, 3
-        ),
-    }

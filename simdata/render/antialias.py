@@ -16,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-# how a colour pass can be anti-aliased (simdata.render): FXAA here, 4x multisampling, or not
+# how a colour pass can be anti-aliased (simdata.render.renderer): FXAA here, 4x multisampling, or not
 ANTIALIAS_MODES = ("fxaa", "msaa", "none")
 
 # FXAA 3.11's quality settings (its defaults: edge threshold 1/6, minimum 1/12 ... 1/32)

@@ -17,15 +17,17 @@ from typing import Any
 
 import numpy as np
 
-from simdata.recipe import HIGHWAY_SCENARIOS
-from simdata.traffic import (
+from simdata.snapshot import (
     SIGNAL_BLINKER_LEFT,
     SIGNAL_BLINKER_RIGHT,
     SIGNAL_BRAKELIGHT,
     Snapshot,
     VehicleState,
 )
+from simdata.town.recipe import HIGHWAY_SCENARIOS
 
+# the terrain around a scene's lanes: its world reaches this far beyond the road
+SCENE_MARGIN_M = 160.0
 SCENARIOS = HIGHWAY_SCENARIOS  # highway-env's scenarios, by the names simdata uses for them
 LINE_TYPES = ("none", "striped", "continuous", "continuous")  # highway-env's LineType 0..3
 VEHICLE_HEIGHT_M = 1.5  # highway-env's vehicles are flat boxes: give them a car's height
@@ -187,7 +189,7 @@ def read_lanes(path: Path) -> list[RoadLane]:
 
 
 def scene_lanes(layout, seed: int = 0) -> list[RoadLane]:
-    """The lanes of a recipe's highway layout (simdata.recipe.HighwayLayout), from highway-env."""
+    """The lanes of a recipe's highway layout (simdata.town.recipe.HighwayLayout), from highway-env."""
     env = make_env(layout.scenario, layout.config())
     try:
         env.reset(seed=seed)
@@ -265,7 +267,7 @@ def snapshot(env, ids: VehicleIds, time_s: float) -> Snapshot:
 class HighwayTraffic:
     """highway-env traffic stepped on its own, for recording: the ego drives itself (IDM and MOBIL).
 
-    The same interface as simdata.traffic.Simulation where recording needs it:
+    The same interface as simdata.town.traffic.Simulation where recording needs it:
 
         with HighwayTraffic("roundabout", seed=3, step_length_s=0.1) as sim:
             sim.add_ego()
@@ -339,3 +341,28 @@ class HighwayTraffic:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def lanes_stats(lanes: list[RoadLane]) -> dict[str, float | int]:
+    """Size of a highway-env scene in the numbers of simdata.town.network.Network.stats."""
+    xs = np.concatenate([lane.centre[:, 0] for lane in lanes])
+    ys = np.concatenate([lane.centre[:, 1] for lane in lanes])
+    edges: dict[tuple[str, str], list[RoadLane]] = {}
+    for lane in lanes:
+        edges.setdefault(lane.key[:2], []).append(lane)
+    return {
+        "road_km": round(sum(max(ln.length_m for ln in e) for e in edges.values()) / 1000.0, 3),
+        "lane_km": round(sum(lane.length_m for lane in lanes) / 1000.0, 3),
+        "sidewalk_km": 0.0,
+        "junctions": 0,
+        "signalised_junctions": 0,
+        "traffic_lights": 0,
+        "crossings": 0,
+        "max_lanes": max(len(e) for e in edges.values()),
+        "routes": {},
+        "area_km2": round(
+            float((xs.max() - xs.min() + 2 * SCENE_MARGIN_M) * (ys.max() - ys.min() + 2 * SCENE_MARGIN_M))
+            / 1e6,
+            3,
+        ),
+    }

@@ -13,7 +13,7 @@ Sky is wherever nothing was drawn, which is where depth is 0.
 Each frame draws two passes. The label pass, never multisampled, writes the class id and
 the instance id of every pixel, and the depth. The colour pass draws the same geometry;
 it is anti-aliased afterwards with FXAA along the label pass's silhouettes and creases
-(`antialias="fxaa"`, the default; simdata.antialias), or drawn with 4x multisampling
+(`antialias="fxaa"`, the default; simdata.render.antialias), or drawn with 4x multisampling
 (`"msaa"`: twice the cost on a software rasteriser, nearly free on a GPU), or left as it
 is (`"none"`). An actor's instance id and which of its lamps are lit ride in the bottom
 row of its instanced pose, so the same vertices are drawn in both passes whatever the
@@ -34,14 +34,15 @@ from importlib import resources
 
 import numpy as np
 
-from simdata import actors, classes
-from simdata.antialias import ANTIALIAS_MODES, fxaa, geometry_edges
+from simdata import classes
 from simdata.camera import Camera
-from simdata.geometry import MeshData, add_box, cell_origins
-from simdata.materials import ACTOR_CELLS, N_SKINS, N_TROUSERS, Atlas
-from simdata.traffic import Snapshot
-from simdata.weather import Lighting, compose
-from simdata.world import MATERIAL_CLASS, TILE_M, World
+from simdata.render.antialias import ANTIALIAS_MODES, fxaa, geometry_edges
+from simdata.render.weather import Lighting, compose
+from simdata.snapshot import Snapshot
+from simdata.world import actors
+from simdata.world.geometry import MeshData, add_box, cell_origins
+from simdata.world.ground import MATERIAL_CLASS, TILE_M, World
+from simdata.world.materials import ACTOR_CELLS, N_SKINS, N_TROUSERS, Atlas
 
 PLATFORMS = ("egl", "osmesa")
 SHADOW_HALF_M = 80.0  # the sun's shadow map covers this far around the view
@@ -570,7 +571,7 @@ class Renderer:
         from pyrender.shader_program import ShaderProgramCache  # noqa: PLC0415
 
         inner = self._gl._renderer
-        ours = str(resources.files("simdata") / "shaders")
+        ours = str(resources.files("simdata.render") / "shaders")
         stock = os.path.join(os.path.dirname(prenderer.__file__), "shaders")
 
         class WorldShaders(ShaderProgramCache):

@@ -13,8 +13,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from simdata.network import PARKING_CLASS
-from simdata.recipe import NetworkRecipe, PlainLayout
+from simdata.town.network import PARKING_CLASS
+from simdata.town.recipe import NetworkRecipe, PlainLayout
 
 PARKING_STREAM = 29  # the seed stream of which street sides get a parking lane
 

@@ -12,13 +12,10 @@ import math
 import os
 import queue as queue_module
 import shutil
-import signal
-import sys
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
-from functools import lru_cache
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -38,8 +35,9 @@ from simdata.dataset import (
     is_complete_episode,
     write_info,
 )
-from simdata.episode import RecordConfig
-from simdata.towns import build_towns, plan_towns
+from simdata.dataset.record import RecordConfig
+from simdata.dataset.tasks import init_worker, record_task
+from simdata.town.build import build_towns, plan_towns
 
 TIMES = ("Noon", "Sunset", "Night")
 WEATHERS = ("Clear", "Cloudy", "Wet", "SoftRain", "HardRain", "Fog")
@@ -75,7 +73,7 @@ class GenerateConfig:
             raise ValueError(f"dynamic_fraction must be in [0, 1], got {self.dynamic_fraction}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
-        from simdata.recipe import get_style  # noqa: PLC0415
+        from simdata.town.recipe import get_style  # noqa: PLC0415
 
         for style in self.styles:
             get_style(style)  # an unknown style names the valid ones
@@ -180,65 +178,6 @@ def prepare_output(out: Path, config: GenerateConfig, overwrite: bool) -> None:
             shutil.rmtree(stale)  # a killed run's half episode: never visible, always redone
 
 
-# -- running one episode (in a worker process, or a Ray task) -------------------------------------
-@lru_cache(maxsize=2)
-def _world(town_dir: str):
-    from simdata.episode import load_world  # noqa: PLC0415
-
-    return load_world(Path(town_dir))
-
-
-# A test hook: the process that records frame N stops itself there (SIGSTOP), so that a test
-# can kill a run at a known point instead of racing it.
-HOLD_ENV = "SIMDATA_TEST_HOLD_AFTER_FRAMES"
-_frames_here = [0]  # frames recorded by this process, for the hold hook
-_PROGRESS = None  # a worker's queue to the parent's progress bar (set by _init_worker)
-
-
-def die_with_parent() -> None:
-    """Have the kernel kill this process when its parent dies (Linux; elsewhere nothing).
-
-    A worker whose parent was killed (kill -9, an OOM kill) would otherwise live on, holding
-    hundreds of MB and the run's files; stopped or busy in C code, it still ends."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes  # noqa: PLC0415
-
-    pr_set_pdeathsig = 1
-    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
-    if os.getppid() == 1:  # the parent died before the call: nobody is left to signal us
-        os._exit(1)
-
-
-def _init_worker(threads: int, progress) -> None:
-    global _PROGRESS
-    die_with_parent()
-    # llvmpipe reads this when the first GL context is made: workers must not fight over cores
-    os.environ["LP_NUM_THREADS"] = str(threads)
-    _PROGRESS = progress
-
-
-def record_task(town_dir: str, out_dir: str, config: dict[str, Any], split: str, progress=None) -> str:
-    """Record one episode; `progress` (a queue; in a pool worker, the pool's) receives 1 per frame."""
-    from simdata.episode import record_episode  # noqa: PLC0415
-
-    progress = progress if progress is not None else _PROGRESS
-    hold = int(os.environ.get(HOLD_ENV, "0"))
-
-    def on_frame(_i: int) -> None:
-        if progress is not None:
-            progress.put(1)
-        if hold:
-            _frames_here[0] += 1
-            if _frames_here[0] == hold:
-                os.kill(os.getpid(), signal.SIGSTOP)
-
-    record_episode(
-        town_dir, out_dir, RecordConfig(**config), split=split, on_frame=on_frame, world=_world(town_dir)
-    )
-    return out_dir
-
-
 def _run_local(jobs: list[tuple], workers: int, on_frames: Callable[[int], None]) -> None:
     if workers == 1:
         for job in jobs:
@@ -249,7 +188,7 @@ def _run_local(jobs: list[tuple], workers: int, on_frames: Callable[[int], None]
     # the queue reaches the workers as they start (no manager process to outlive the run)
     progress = ctx.Queue()
     with ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=_init_worker, initargs=(threads, progress)
+        workers, mp_context=ctx, initializer=init_worker, initargs=(threads, progress)
     ) as pool:
         futures = [pool.submit(record_task, *job) for job in jobs]
         done = threading.Event()
@@ -343,7 +282,7 @@ def generate(
     if backend == "local":
         _run_local(jobs, workers, report)
     else:
-        from simdata.distributed import run_ray  # noqa: PLC0415 - Ray is an optional extra
+        from simdata.dataset.distributed import run_ray  # noqa: PLC0415 - Ray is an optional extra
 
         run_ray(jobs, address=address, on_frames=report)
     final = dataclasses.replace(info, totals=totals(out, splits), complete=True)

@@ -5,27 +5,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from simdata.camera import Camera
 from simdata.classes import colorize
 from simdata.dataset import write_png
-from simdata.episode import load_world, open_traffic
-from simdata.weather import PRESETS, lighting, preset
-
-
-def depth_image(depth_m: np.ndarray, far_m: float = 120.0) -> np.ndarray:
-    """(H, W) metres -> (H, W, 3) uint8: near bright, far dark, sky black."""
-    scaled = np.clip(1.0 - np.log1p(depth_m) / np.log1p(far_m), 0.0, 1.0)
-    rgb = cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_MAGMA)[:, :, ::-1]
-    rgb[depth_m == 0] = 0
-    return rgb
-
-
-def panel(rgb: np.ndarray, labels: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
-    """RGB | colourised labels | depth side by side."""
-    return np.hstack([rgb, colorize(labels), depth_image(depth_m)])
+from simdata.dataset.panels import panel
+from simdata.render.weather import PRESETS, lighting, preset
+from simdata.world.kinds import load_world, open_traffic
 
 
 def render_gallery(
@@ -38,7 +25,7 @@ def render_gallery(
     presets: list[str] | None = None,
 ) -> list[Path]:
     """Render the same traffic snapshot from the same ego pose under each preset; returns the files."""
-    from simdata.render import Renderer  # noqa: PLC0415
+    from simdata.render.renderer import Renderer  # noqa: PLC0415
 
     names = presets or list(PRESETS)
     for name in names:
@@ -59,7 +46,7 @@ def render_gallery(
         pose = camera.pose(e.center[0], e.center[1], e.yaw_rad)
         for name in names:
             frame = renderer.render(snap, pose, lighting(preset(name)), seed=seed)
-            path = out_dir / f"{info['id']}_{name}.png"
+            path = out_dir / f"{info.id}_{name}.png"
             write_png(path, panel(frame.rgb, frame.labels, frame.depth))
             written.append(path)
     return written
@@ -72,8 +59,8 @@ def _straight_lane(town_dir: Path) -> tuple[float, float, float]:
     """(x, y, yaw) at the start of the town's longest straight driving lane."""
     import math  # noqa: PLC0415
 
-    from simdata.network import read_network  # noqa: PLC0415
-    from simdata.towns import NET_FILE  # noqa: PLC0415
+    from simdata.town.build import NET_FILE  # noqa: PLC0415
+    from simdata.town.network import read_network  # noqa: PLC0415
 
     net = read_network(Path(town_dir) / NET_FILE)
     best = max(
@@ -90,10 +77,10 @@ def render_actors(town_dir: Path, out_path: Path, *, size: tuple[int, int] = (25
     import dataclasses  # noqa: PLC0415
     import math  # noqa: PLC0415
 
-    from simdata import actors  # noqa: PLC0415
-    from simdata.render import Renderer  # noqa: PLC0415
-    from simdata.towns import VTYPES  # noqa: PLC0415
-    from simdata.traffic import PersonState, Snapshot, VehicleState  # noqa: PLC0415
+    from simdata.render.renderer import Renderer  # noqa: PLC0415
+    from simdata.snapshot import PersonState, Snapshot, VehicleState  # noqa: PLC0415
+    from simdata.town.build import VTYPES  # noqa: PLC0415
+    from simdata.world import actors  # noqa: PLC0415
 
     world, atlas, _ = load_world(Path(town_dir))
     camera = Camera(*size)
