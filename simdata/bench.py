@@ -29,7 +29,8 @@ def run_bench(
 ) -> dict[str, Any]:
     """Time `frames` frames of sim step + render + annotation (+ PNG writing, reported
     apart), as `simdata record` makes them. Returns the figures."""
-    from simdata.render.renderer import Renderer, select_platform  # noqa: PLC0415
+    from simdata.render.compat import select_platform  # noqa: PLC0415
+    from simdata.render.renderer import Renderer  # noqa: PLC0415
 
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
@@ -115,7 +116,7 @@ def run_env_bench(
     import gymnasium as gym  # noqa: PLC0415
 
     from simdata import envs  # noqa: PLC0415 - registers the environments
-    from simdata.render.renderer import select_platform  # noqa: PLC0415
+    from simdata.render.compat import select_platform  # noqa: PLC0415
 
     if env not in ENVS:
         raise ValueError(f"unknown environment {env!r}; valid: {', '.join(ENVS)}")

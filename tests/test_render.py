@@ -9,7 +9,8 @@ import pytest
 
 from simdata import classes
 from simdata.camera import Camera
-from simdata.render.renderer import Renderer, RenderError, select_platform
+from simdata.render.compat import RenderError, select_platform
+from simdata.render.renderer import Renderer
 from simdata.render.weather import lighting, preset
 from simdata.snapshot import PersonState, Snapshot, VehicleState
 from simdata.world.kinds import load_world
@@ -69,12 +70,25 @@ def test_platform_is_chosen_and_unknown_platform_is_named(monkeypatch):
 
 
 def test_no_working_platform_says_what_to_install(monkeypatch):
-    import simdata.render.renderer as render
+    import simdata.render.compat as render
 
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
     monkeypatch.setattr(render, "_probe", lambda platform: False)
     with pytest.raises(RenderError, match="libosmesa6"):
         select_platform()
+
+
+def test_another_pyrender_version_is_refused_before_any_patch(monkeypatch, scene):
+    import pyrender
+
+    import simdata.render.compat as compat
+
+    monkeypatch.setattr(compat, "_PYRENDER", None)  # as in a fresh process
+    monkeypatch.setattr(pyrender, "__version__", "0.2.0")
+    draw = pyrender.Scene.add_node
+    with pytest.raises(RenderError, match=r"pyrender 0\.2\.0 .* written for 0\.1\.45.*make setup"):
+        compat.load(max_point_lights=6, shadow_texels=1024)
+    assert pyrender.Scene.add_node is draw  # nothing was patched twice
 
 
 def test_labels_are_table_ids_and_sky_is_exactly_depth_zero(scene, towns_dir):
