@@ -86,30 +86,29 @@ def test_people_stand_on_the_sidewalk_and_their_box_fits_the_body(towns_dir):
     assert high[0] - low[0] < 0.3  # a body is about 0.24 m deep, not 0.5
 
 
-def _braking_scene(towns_dir):
+@pytest.fixture
+def braking_scene(car, lane_view, snap, towns_dir):
     """town05's world, a 256x128 camera down a lane, and two cars ahead, the near one braking."""
-    from test_render import _car, _lane_view, _snap
-
     from simdata.camera import Camera
 
     world, atlas, _ = load_world(towns_dir / "town05")
     camera = Camera(256, 128)
-    x, y, yaw = _lane_view(towns_dir)
+    x, y, yaw = lane_view
     f = (math.cos(yaw), math.sin(yaw))
     cars = [
         dataclasses.replace(
-            _car(x + d * f[0], y + d * f[1], yaw, vid=f"car{d}"), signals=SIGNAL_BRAKELIGHT if d == 8 else 0
+            car(x + d * f[0], y + d * f[1], yaw, vid=f"car{d}"), signals=SIGNAL_BRAKELIGHT if d == 8 else 0
         )
         for d in (8, 20)
     ]
-    return world, atlas, camera, _snap(cars), camera.pose(x, y, yaw)
+    return world, atlas, camera, snap(cars), camera.pose(x, y, yaw)
 
 
-def test_lights_and_weather_change_rgb_only_in_the_renderer(towns_dir):
+def test_lights_and_weather_change_rgb_only_in_the_renderer(braking_scene):
     from simdata.render.renderer import Renderer
     from simdata.render.weather import PRESETS, lighting, preset
 
-    world, atlas, camera, snap, pose = _braking_scene(towns_dir)
+    world, atlas, camera, snap, pose = braking_scene
     out = {}
     with Renderer(world, atlas, camera) as renderer:
         for name in PRESETS:  # all 18
@@ -189,11 +188,11 @@ def test_fxaa_brings_a_jagged_edge_closer_to_its_coverage(slope):
     assert np.array_equal(fxaa(hard, np.zeros(hard.shape[:2], bool)), hard)
 
 
-def test_antialiasing_changes_rgb_only(towns_dir):
+def test_antialiasing_changes_rgb_only(braking_scene):
     from simdata.render.renderer import Renderer
     from simdata.render.weather import lighting, preset
 
-    world, atlas, camera, snap, pose = _braking_scene(towns_dir)
+    world, atlas, camera, snap, pose = braking_scene
     frames = {}
     for mode in ("none", "fxaa", "msaa"):
         with Renderer(world, atlas, camera, antialias=mode) as renderer:

@@ -19,12 +19,11 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 @pytest.fixture(scope="module")
-def base(tmp_path_factory):
+def base(tiny_runs, tmp_path_factory):
     """A tiny dataset, a restorer run and a segmentation run, made once."""
-    from test_train import _tiny_runs
 
     root = tmp_path_factory.mktemp("bad")
-    _tiny_runs(root)
+    tiny_runs(root)
     return root
 
 

@@ -24,11 +24,10 @@ class _Planted:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    from test_train import _tiny_runs
+def runs(tiny_runs, tmp_path_factory):
 
     root = tmp_path_factory.mktemp("ckpt")
-    return root, _tiny_runs(root)
+    return root, tiny_runs(root)
 
 
 def _commands(data, bad_stae, bad_seg, good_stae, good_seg, out):

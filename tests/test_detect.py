@@ -39,11 +39,10 @@ def test_every_kind_of_attack_changes_the_frame_and_only_its_own_way():
 
 
 @pytest.fixture(scope="module")
-def detector_run(tmp_path_factory):
-    from test_train import _tiny_runs
+def detector_run(tiny_runs, tmp_path_factory):
 
     root = tmp_path_factory.mktemp("detect")
-    data = _tiny_runs(root)
+    data = tiny_runs(root)
     cfg = DetectConfig(data=str(data), out=str(root / "det"), steps=250, batch_size=8, crop=(64, 32),
                        val_frames=3, device="cpu")  # fmt: skip
     metrics = train_detector(cfg, progress=False)

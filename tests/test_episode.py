@@ -51,10 +51,10 @@ def test_an_episode_has_the_format_and_same_seed_same_bytes(towns_dir, world05, 
     assert _files(other) != _files(a)
 
 
-def test_actors_are_listed_exactly_when_drawn_even_beside_the_camera(towns_dir, world05):
+def test_actors_are_listed_exactly_when_drawn_even_beside_the_camera(
+    car, lane_view, snap, towns_dir, world05
+):
     import math
-
-    from test_render import _car, _lane_view, _snap
 
     from simdata.camera import Camera
     from simdata.dataset.record import annotate
@@ -63,15 +63,15 @@ def test_actors_are_listed_exactly_when_drawn_even_beside_the_camera(towns_dir, 
 
     world, atlas, _ = world05
     camera = Camera(128, 64)
-    x, y, yaw = _lane_view(towns_dir)
+    x, y, yaw = lane_view
     f, left = (math.cos(yaw), math.sin(yaw)), (-math.sin(yaw), math.cos(yaw))
-    seen = _car(x + 15 * f[0], y + 15 * f[1], yaw, vid="seen")
-    hidden = _car(x + 30 * f[0], y + 30 * f[1], yaw, vid="hidden")  # right behind `seen`
-    behind = _car(x - 15 * f[0], y - 15 * f[1], yaw, vid="behind")
+    seen = car(x + 15 * f[0], y + 15 * f[1], yaw, vid="seen")
+    hidden = car(x + 30 * f[0], y + 30 * f[1], yaw, vid="hidden")  # right behind `seen`
+    behind = car(x - 15 * f[0], y - 15 * f[1], yaw, vid="behind")
     # level with the camera, one lane to the left: half of it is behind the near plane
-    beside = _car(x + 0.5 * f[0] + 2.6 * left[0], y + 0.5 * f[1] + 2.6 * left[1], yaw, vid="beside")
+    beside = car(x + 0.5 * f[0] + 2.6 * left[0], y + 0.5 * f[1] + 2.6 * left[1], yaw, vid="beside")
     pose = camera.pose(x, y, yaw)
-    snap = _snap([seen, hidden, behind, beside])
+    snap = snap([seen, hidden, behind, beside])
     with Renderer(world, atlas, camera) as renderer:
         frame = renderer.render(snap, pose, lighting(preset("ClearNoon")))
     actors = {a["id"]: a for a in annotate(frame, camera, pose)}

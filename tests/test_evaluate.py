@@ -13,11 +13,10 @@ from driveguard.train import TrainConfig, train
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    from test_train import _synthetic
+def runs(synthetic_dataset, tmp_path_factory):
 
     root = tmp_path_factory.mktemp("eval")
-    data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
+    data = synthetic_dataset(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
     train(
         TrainConfig(
             data=str(data),
@@ -95,11 +94,10 @@ def test_eval_writes_the_table_json_csv_and_grid(runs):
     assert plot is not None and plot.shape[1] > 600 and plot.std() > 10
 
 
-def test_eval_refuses_a_dataset_without_a_test_split(runs, tmp_path, capsys):
-    from test_train import _synthetic
+def test_eval_refuses_a_dataset_without_a_test_split(synthetic_dataset, runs, tmp_path, capsys):
 
     root, _ = runs
-    data = _synthetic(tmp_path / "ds", {"train": ["town01"], "val": ["town02"]})
+    data = synthetic_dataset(tmp_path / "ds", {"train": ["town01"], "val": ["town02"]})
     args = ["eval", "--data", str(data), "--seg", str(root / "seg"), "--runs", str(root / "stae")]
     assert main([*args, "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
@@ -199,13 +197,12 @@ def test_restorers_of_two_profiles_are_not_mixed_silently():
         choose_profile(["a"], ["paper"], "mild", False)
 
 
-def test_a_tiny_end_to_end_run_twice_gives_the_same_results_json(tmp_path):
-    from test_train import _synthetic
+def test_a_tiny_end_to_end_run_twice_gives_the_same_results_json(synthetic_dataset, tmp_path):
 
     outputs = []
     for attempt in ("a", "b"):
         root = tmp_path / attempt
-        data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
+        data = synthetic_dataset(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
         common = dict(data=str(data), batch_size=2, crop=(64, 32), device="cpu")
         train(
             TrainConfig(out=str(root / "stae"), model="stae", max_steps=3, val_frames=1, **common),
@@ -220,7 +217,7 @@ def test_a_tiny_end_to_end_run_twice_gives_the_same_results_json(tmp_path):
 
 
 def test_a_level_with_some_unchanged_frames_shows_the_mean_over_the_others():
-    from driveguard.evaluate import _psnr  # noqa: PLC0415
+    from driveguard.evaluate import _psnr
 
     # a gated row at level 0: 37 of 40 frames not flagged (unchanged), 3 restored at about 31 dB
     mixed = {"mse": 0.0001, "psnr": (37 * 100 + 3 * 31.0) / 40, "unchanged_frames": 37, "frames": 40}

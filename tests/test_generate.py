@@ -405,9 +405,9 @@ def test_bad_generate_arguments_are_named(tmp_path, capsys, args, message):
 
 
 def test_view_writes_a_page_with_an_h264_video_per_episode(reference, tmp_path):
-    import av  # noqa: PLC0415
+    import av
 
-    from simdata.dataset.view import view  # noqa: PLC0415
+    from simdata.dataset.view import view
 
     out = _copy(reference, tmp_path)
     written = view(out)
@@ -458,7 +458,7 @@ def test_progress_bars_show_on_a_terminal_only(reference):
 
 def _rrd_chunks(path: Path) -> dict[str, list]:
     """Rerun's own reader: the record batches of each entity in a .rrd file."""
-    from rerun.chunk import RrdReader  # noqa: PLC0415 - the [rerun] extra, in dev
+    from rerun.chunk import RrdReader
 
     chunks: dict[str, list] = {}
     for chunk in RrdReader(path).stream().collect().stream():
@@ -518,10 +518,10 @@ def test_a_rerun_recording_of_one_episode_and_bad_names(reference, tmp_path, cap
 
 
 def test_the_cityscapes_export_has_its_layout_names_and_label_table(reference, tmp_path):
-    from cityscapesscripts.helpers.csHelpers import getCsFileInfo  # noqa: PLC0415 - dev only
-    from cityscapesscripts.helpers.labels import id2label  # noqa: PLC0415
+    from cityscapesscripts.helpers.csHelpers import getCsFileInfo
+    from cityscapesscripts.helpers.labels import id2label
 
-    from simdata.dataset.export import CITYSCAPES_LABELS, export  # noqa: PLC0415
+    from simdata.dataset.export import CITYSCAPES_LABELS, export
 
     out = tmp_path / "cs"
     assert main(["export", str(reference), "--out", str(out)]) == 0
@@ -567,9 +567,9 @@ def test_the_cityscapes_export_has_its_layout_names_and_label_table(reference, t
 
 
 def test_the_official_cityscapes_evaluation_reads_the_export(reference, tmp_path):
-    from cityscapesscripts.evaluation import evalPixelLevelSemanticLabeling as official  # noqa: PLC0415
+    from cityscapesscripts.evaluation import evalPixelLevelSemanticLabeling as official
 
-    from simdata.dataset.export import export  # noqa: PLC0415
+    from simdata.dataset.export import export
 
     export(reference, tmp_path / "cs")
     truth = sorted(str(p) for p in (tmp_path / "cs" / "gtFine").glob("*/*/*_gtFine_labelIds.png"))
@@ -590,7 +590,7 @@ def test_the_official_cityscapes_evaluation_reads_the_export(reference, tmp_path
 
 
 def test_a_failing_export_leaves_nothing(reference, tmp_path, monkeypatch):
-    from simdata.dataset import export as export_module  # noqa: PLC0415
+    from simdata.dataset import export as export_module
 
     calls = [0]
     real = export_module.write_png

@@ -40,12 +40,13 @@ class _Gradients(gym.Env):
 
 
 @pytest.fixture(scope="module")
-def restorer(tmp_path_factory):
+def restorer(synthetic_dataset, tmp_path_factory):
     """An STAE trained long enough on the tiny set to clean its frames."""
-    from test_train import _synthetic
 
     root = tmp_path_factory.mktemp("guard")
-    data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]}, frames=12)
+    data = synthetic_dataset(
+        root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]}, frames=12
+    )
     cfg = TrainConfig(data=str(data), out=str(root / "stae"), model="stae", max_steps=300, batch_size=4,
                       crop=(64, 32), val_frames=1, device="cpu")  # fmt: skip
     train(cfg, progress=False)
@@ -108,7 +109,7 @@ def test_a_guarded_highway3d_passes_the_checker(restorer):
 
 
 def test_the_env_bench_times_plain_attacked_and_guarded_steps(restorer, capsys):
-    from driveguard.cli import main  # noqa: PLC0415
+    from driveguard.cli import main
 
     args = ["bench", "--env", "highway3d", "--run", str(restorer), "--size", "64x32", "--steps", "3"]
     assert main([*args, "--repeats", "1", "--level", "4"]) == 0

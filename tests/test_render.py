@@ -12,7 +12,7 @@ from simdata.camera import Camera
 from simdata.render.compat import RenderError, select_platform
 from simdata.render.renderer import Renderer
 from simdata.render.weather import lighting, preset
-from simdata.snapshot import PersonState, Snapshot, VehicleState
+from simdata.snapshot import PersonState
 from simdata.world.kinds import load_world
 
 SKY = classes.ID["Sky"]
@@ -26,40 +26,6 @@ def scene(towns_dir):
     renderer = Renderer(world, atlas, camera)
     yield world, camera, renderer
     renderer.close()
-
-
-def _lane_view(towns_dir, min_length=40.0):
-    """A camera pose at the start of a long straight driving lane, looking along it."""
-    from simdata.town.network import read_network
-
-    net = read_network(towns_dir / "town05" / "net.net.xml")
-    for lane in sorted(net.driving_lanes(), key=lambda ln: -ln.length_m):
-        a, b = lane.shape[0], lane.shape[1]
-        if math.dist(a, b) >= min_length:
-            yaw = math.atan2(b[1] - a[1], b[0] - a[0])
-            return (float(a[0]), float(a[1]), yaw)
-    raise AssertionError("no straight lane")
-
-
-def _car(x, y, yaw, vid="car.test"):
-    return VehicleState(
-        id=vid,
-        type="passenger",
-        vclass="passenger",
-        center=(x, y, 0.75),
-        yaw_rad=yaw,
-        length_m=4.6,
-        width_m=1.8,
-        height_m=1.5,
-        speed_mps=0.0,
-        signals=0,
-    )
-
-
-def _snap(vehicles=(), persons=(), lights=None):
-    return Snapshot(
-        time_s=0.0, vehicles=tuple(vehicles), persons=tuple(persons), lights=lights or {}, ego=None
-    )
 
 
 def test_platform_is_chosen_and_unknown_platform_is_named(monkeypatch):
@@ -91,10 +57,10 @@ def test_another_pyrender_version_is_refused_before_any_patch(monkeypatch, scene
     assert pyrender.Scene.add_node is draw  # nothing was patched twice
 
 
-def test_labels_are_table_ids_and_sky_is_exactly_depth_zero(scene, towns_dir):
+def test_labels_are_table_ids_and_sky_is_exactly_depth_zero(lane_view, snap, scene, towns_dir):
     world, camera, renderer = scene
-    x, y, yaw = _lane_view(towns_dir)
-    frame = renderer.render(_snap(), camera.pose(x, y, yaw), lighting(preset("ClearNoon")))
+    x, y, yaw = lane_view
+    frame = renderer.render(snap(), camera.pose(x, y, yaw), lighting(preset("ClearNoon")))
     assert frame.rgb.shape == (80, 160, 3) and frame.rgb.dtype == np.uint8
     assert frame.labels.dtype == np.uint8 and frame.labels.max() < classes.N_CLASSES
     assert set(np.unique(frame.labels)) <= {c.id for c in classes.CLASSES}
@@ -102,11 +68,11 @@ def test_labels_are_table_ids_and_sky_is_exactly_depth_zero(scene, towns_dir):
     assert {classes.ID["Road"], classes.ID["Sky"]} <= set(np.unique(frame.labels))
 
 
-def test_vehicle_and_pedestrian_centres_land_on_their_classes(scene, towns_dir):
+def test_vehicle_and_pedestrian_centres_land_on_their_classes(car, lane_view, snap, scene, towns_dir):
     world, camera, renderer = scene
-    x, y, yaw = _lane_view(towns_dir)
+    x, y, yaw = lane_view
     f = np.array([math.cos(yaw), math.sin(yaw)])
-    car = _car(x + 14 * f[0], y + 14 * f[1], yaw)
+    car = car(x + 14 * f[0], y + 14 * f[1], yaw)
     person = PersonState(
         id="ped.test",
         position=(x + 7 * f[0] - 1.2 * f[1], y + 7 * f[1] + 1.2 * f[0]),
@@ -114,7 +80,7 @@ def test_vehicle_and_pedestrian_centres_land_on_their_classes(scene, towns_dir):
         speed_mps=0.0,
     )
     pose = camera.pose(x, y, yaw)
-    frame = renderer.render(_snap([car], [person]), pose, lighting(preset("ClearNoon")))
+    frame = renderer.render(snap([car], [person]), pose, lighting(preset("ClearNoon")))
     for centre, name in ((car.center, "Vehicles"), ((*person.position, 0.95), "Pedestrian")):
         uv, depth = camera.project(pose, np.array([centre]))
         u, v = int(uv[0, 0]), int(uv[0, 1])
@@ -122,7 +88,7 @@ def test_vehicle_and_pedestrian_centres_land_on_their_classes(scene, towns_dir):
         assert frame.depth[v, u] < depth[0] + 1.0
 
 
-def test_a_building_in_front_hides_a_car_in_labels_and_depth(scene, towns_dir):
+def test_a_building_in_front_hides_a_car_in_labels_and_depth(car, snap, scene, towns_dir):
     world, camera, renderer = scene
     from simdata.town.network import read_network
 
@@ -138,9 +104,7 @@ def test_a_building_in_front_hides_a_car_in_labels_and_depth(scene, towns_dir):
     yaw = math.atan2(-d[1], -d[0])
     pose = camera.pose(eye[0], eye[1], yaw)
     # the camera mount is 0.6 m ahead of the "ego" centre; nothing else matters here
-    frame = renderer.render(
-        _snap([_car(car_at[0], car_at[1], yaw + 0.3)]), pose, lighting(preset("ClearNoon"))
-    )
+    frame = renderer.render(snap([car(car_at[0], car_at[1], yaw + 0.3)]), pose, lighting(preset("ClearNoon")))
     uv, depth = camera.project(pose, np.array([[car_at[0], car_at[1], 0.75]]))
     u, v = int(uv[0, 0]), int(uv[0, 1])
     assert 0 <= u < camera.width and 0 <= v < camera.height
@@ -149,11 +113,11 @@ def test_a_building_in_front_hides_a_car_in_labels_and_depth(scene, towns_dir):
     assert 0 < frame.depth[v, u] < depth[0] - 3.0
 
 
-def test_weather_changes_colours_but_never_labels_or_depth(scene, towns_dir):
+def test_weather_changes_colours_but_never_labels_or_depth(car, lane_view, snap, scene, towns_dir):
     world, camera, renderer = scene
-    x, y, yaw = _lane_view(towns_dir)
+    x, y, yaw = lane_view
     pose = camera.pose(x, y, yaw)
-    snap = _snap([_car(x + 20 * math.cos(yaw), y + 20 * math.sin(yaw), yaw)])
+    snap = snap([car(x + 20 * math.cos(yaw), y + 20 * math.sin(yaw), yaw)])
     frames = {
         name: renderer.render(snap, pose, lighting(preset(name)), seed=3)
         for name in ("ClearNoon", "ClearSunset", "ClearNight", "HardRainNoon", "FogNoon")
@@ -167,12 +131,12 @@ def test_weather_changes_colours_but_never_labels_or_depth(scene, towns_dir):
     assert luminance["ClearNight"] < luminance["ClearSunset"] < luminance["ClearNoon"]
 
 
-def test_fog_lowers_contrast_more_far_away(scene, towns_dir):
+def test_fog_lowers_contrast_more_far_away(lane_view, snap, scene, towns_dir):
     world, camera, renderer = scene
-    x, y, yaw = _lane_view(towns_dir)
+    x, y, yaw = lane_view
     pose = camera.pose(x, y, yaw)
-    clear = renderer.render(_snap(), pose, lighting(preset("ClearNoon")))
-    fog = renderer.render(_snap(), pose, lighting(preset("FogNoon")))
+    clear = renderer.render(snap(), pose, lighting(preset("ClearNoon")))
+    fog = renderer.render(snap(), pose, lighting(preset("FogNoon")))
     gray_c, gray_f = clear.rgb.astype(float).mean(axis=2), fog.rgb.astype(float).mean(axis=2)
     near = (clear.depth > 0) & (clear.depth < 12)
     far = clear.depth > 35
@@ -184,17 +148,17 @@ def test_fog_lowers_contrast_more_far_away(scene, towns_dir):
     assert kept(far) < kept(near)
 
 
-def test_same_inputs_give_identical_frames(scene, towns_dir):
+def test_same_inputs_give_identical_frames(lane_view, snap, scene, towns_dir):
     world, camera, renderer = scene
-    x, y, yaw = _lane_view(towns_dir)
+    x, y, yaw = lane_view
     pose = camera.pose(x, y, yaw)
     light = lighting(preset("SoftRainSunset"))
-    a = renderer.render(_snap(), pose, light, seed=9)
-    b = renderer.render(_snap(), pose, light, seed=9)
+    a = renderer.render(snap(), pose, light, seed=9)
+    b = renderer.render(snap(), pose, light, seed=9)
     assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.labels, b.labels)
 
 
-def test_traffic_light_heads_show_the_sumo_state(scene):
+def test_traffic_light_heads_show_the_sumo_state(snap, scene):
     world, camera, renderer = scene
     head = world.signals[0]
     facing = np.array([math.cos(head.yaw_rad), math.sin(head.yaw_rad)])
@@ -208,7 +172,7 @@ def test_traffic_light_heads_show_the_sumo_state(scene):
     colours = {}
     for state in ("r", "G"):
         lights = {tls: state * 64 for tls in {h.tls for h in world.signals}}
-        frame = renderer.render(_snap(lights=lights), pose, lighting(preset("CloudyNoon")))
+        frame = renderer.render(snap(lights=lights), pose, lighting(preset("CloudyNoon")))
         mask = frame.labels == classes.ID["TrafficLight"]
         assert mask.sum() > 5
         colours[state] = frame.rgb[mask].astype(float)
@@ -218,17 +182,17 @@ def test_traffic_light_heads_show_the_sumo_state(scene):
     assert (colours["G"][:, 0] - colours["G"][:, 1]).max() < 40  # no red lamp lit on green
 
 
-def test_the_sky_gradient_follows_the_camera_pitch(scene, towns_dir):
+def test_the_sky_gradient_follows_the_camera_pitch(lane_view, snap, scene, towns_dir):
     # Camera.pitch_deg is positive looking down, the sky's pitch positive looking up: looking
     # down, the top rows are near the horizon and take its colour; looking up, the zenith's
     world, camera, renderer = scene
-    x, y, yaw = _lane_view(towns_dir)
+    x, y, yaw = lane_view
     light = lighting(preset("ClearNoon"))
     horizon, zenith = np.array(light.sky_horizon_rgb), np.array(light.sky_zenith_rgb)
     share = {}
     for pitch in (15.0, -15.0):
         pose = Camera(camera.width, camera.height, pitch_deg=pitch).pose(x, y, yaw)
-        frame = renderer.render(_snap(), pose, light)
+        frame = renderer.render(snap(), pose, light)
         top = frame.rgb[:4][frame.labels[:4] == classes.ID["Sky"]].astype(float) / 255.0
         assert len(top) > 20
         # where the top rows' sky lies between the horizon (0) and the zenith (1) colours

@@ -17,12 +17,13 @@ from driveguard.train import TrainConfig, load_restorer, train
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(synthetic_dataset, tmp_path_factory):
     """A tiny dataset and one briefly trained run of each model, each exported to ONNX."""
-    from test_train import _synthetic
 
     root = tmp_path_factory.mktemp("restore")
-    data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]}, frames=8)
+    data = synthetic_dataset(
+        root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]}, frames=8
+    )
     for name in ("ae", "scae", "stae"):
         cfg = TrainConfig(
             data=str(data), out=str(root / name), model=name, max_steps=2, batch_size=2, crop=(64, 32),
@@ -131,8 +132,8 @@ def test_bench_times_onnx_runtime_beside_torch():
 
 
 def test_restore_draws_each_panels_segmentation_under_it(runs, tmp_path, capsys):
-    from driveguard.segment import SegConfig, load_segnet, predict, train_seg  # noqa: PLC0415
-    from simdata.classes import colorize  # noqa: PLC0415
+    from driveguard.segment import SegConfig, load_segnet, predict, train_seg
+    from simdata.classes import colorize
 
     root, data = runs
     seg = tmp_path / "seg"

@@ -13,10 +13,9 @@ from simdata import classes
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    from test_train import _synthetic
+def data(synthetic_dataset, tmp_path_factory):
 
-    return _synthetic(
+    return synthetic_dataset(
         tmp_path_factory.mktemp("ds"), {"train": ["town01"], "val": ["town02"], "test": ["town03"]}
     )
 

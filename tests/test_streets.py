@@ -112,10 +112,8 @@ def test_walkers_stride_and_standers_do_not():
     assert forward[0][2] == pytest.approx(0.0, abs=1e-6)  # feet stay on the ground
 
 
-def test_one_draw_per_shape_and_each_vehicle_wears_its_own_paint(towns_dir):
+def test_one_draw_per_shape_and_each_vehicle_wears_its_own_paint(car, lane_view, snap, towns_dir):
     import dataclasses
-
-    from test_render import _car, _lane_view, _snap
 
     from simdata.camera import Camera
     from simdata.render.renderer import Renderer, paint_code
@@ -125,7 +123,7 @@ def test_one_draw_per_shape_and_each_vehicle_wears_its_own_paint(towns_dir):
     assert paint_code((1.0, 0.0, 0.0)) == 1 + 0xFF0000 and paint_code((0.0, 0.0, 0.0)) == 1.0
     world, atlas, _ = load_world(towns_dir / "town05")
     camera = Camera(256, 128)
-    x, y, yaw = _lane_view(towns_dir)
+    x, y, yaw = lane_view
     f, left = (math.cos(yaw), math.sin(yaw)), (-math.sin(yaw), math.cos(yaw))
     ids = next(
         (a, b)
@@ -135,12 +133,12 @@ def test_one_draw_per_shape_and_each_vehicle_wears_its_own_paint(towns_dir):
     )  # a light and a dark paint
     cars = [
         dataclasses.replace(
-            _car(x + 12 * f[0] + s * 1.3 * left[0], y + 12 * f[1] + s * 1.3 * left[1], yaw), id=i
+            car(x + 12 * f[0] + s * 1.3 * left[0], y + 12 * f[1] + s * 1.3 * left[1], yaw), id=i
         )
         for s, i in zip((-1, 1), ids, strict=True)
     ]
     with Renderer(world, atlas, camera) as renderer:
-        frame = renderer.render(_snap(cars), camera.pose(x, y, yaw), lighting(preset("ClearNoon")))
+        frame = renderer.render(snap(cars), camera.pose(x, y, yaw), lighting(preset("ClearNoon")))
         assert len(renderer._vehicle_groups) == 1  # both in one instanced draw
     instance = {a.id: a.instance for a in frame.actors}
     light, dark = (frame.rgb[frame.instances == instance[i]].astype(float).mean() for i in ids)

@@ -22,55 +22,11 @@ from driveguard.train import (
     step_batches,
     train,
 )
-from simdata.dataset import DatasetInfo, EpisodeWriter, write_info
-
-
-def _synthetic(root: Path, splits: dict[str, list[str]], frames: int = 6) -> Path:
-    """A tiny dataset of moving gradients, 64x32, written with the dataset writer."""
-    for t, town in enumerate(t for towns in splits.values() for t in towns):
-        with EpisodeWriter(root / "episodes" / town / "ep000") as writer:
-            for i in range(frames):
-                y, x = np.mgrid[0:32, 0:64].astype(np.float32)
-                rgb = np.stack([(x + 3 * i) % 64 / 64, y / 32, np.full_like(x, 0.3 + 0.1 * t)], axis=2)
-                writer.add_frame(
-                    (rgb * 255).astype(np.uint8),
-                    np.full((32, 64), 7, np.uint8),
-                    np.full((32, 64), 10.0),
-                    {"sim_time_s": 0.1 * i},
-                    instances=np.zeros((32, 64), np.uint16),
-                )
-            split = next(s for s, towns in splits.items() if town in towns)
-            writer.finish({"town": town, "split": split})
-    write_info(
-        root,
-        DatasetInfo(
-            format_version=2,
-            generator_version="test",
-            config={},
-            classes=[],
-            camera={"width": 64, "height": 32},
-            fps=10.0,
-            splits=splits,
-        ),
-    )
-    return root
-
-
-def _tiny_runs(root: Path) -> Path:
-    """The tiny dataset in root/ds, an STAE run in root/stae and a segmentation run in
-    root/seg, each one step long: what tests need to open checkpoints. Returns the dataset."""
-    from driveguard.segment import SegConfig, train_seg
-
-    data = _synthetic(root / "ds", {"train": ["town01"], "val": ["town02"], "test": ["town03"]})
-    common = dict(data=str(data), max_steps=1, batch_size=2, crop=(64, 32), device="cpu")
-    train(TrainConfig(out=str(root / "stae"), model="stae", val_frames=1, **common), progress=False)
-    train_seg(SegConfig(out=str(root / "seg"), val_frames=1, **common), progress=False)
-    return data
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    return _synthetic(
+def data(synthetic_dataset, tmp_path_factory):
+    return synthetic_dataset(
         tmp_path_factory.mktemp("ds"), {"train": ["town01"], "val": ["town02"], "test": ["town03"]}
     )
 
@@ -155,7 +111,7 @@ def test_samples_are_seeded_and_pairs_come_from_one_episode(data):
     assert not torch.equal(a[2]["degraded"], sb["degraded"])
 
 
-def test_bad_input_is_named(data, tmp_path, capsys):
+def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
     cases = [
         (["--data", str(tmp_path / "nowhere")], "is not a dataset"),
         (["--data", str(data), "--model", "unet"], "unknown model 'unet'"),
@@ -169,7 +125,7 @@ def test_bad_input_is_named(data, tmp_path, capsys):
     for args, message in cases:
         assert main(["train", *args, "--out", str(tmp_path / "r"), "-q", "--max-steps", "1"]) == 2
         assert message in capsys.readouterr().err
-    no_val = _synthetic(tmp_path / "noval", {"train": ["town01"], "val": [], "test": ["town02"]})
+    no_val = synthetic_dataset(tmp_path / "noval", {"train": ["town01"], "val": [], "test": ["town02"]})
     assert main(["train", "--data", str(no_val), "--out", str(tmp_path / "r2"), "--crop", "64x32", "-q"]) == 2
     assert "split 'val'" in capsys.readouterr().err
 
