@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import json
 import statistics
+import tempfile
 import time
 
 import cv2
 import numpy as np
 import torch
 
+from driveguard.data import RestorationFrames
+from driveguard.detect import Detector
+from driveguard.losses import get_loss
+from driveguard.metrics import image_metrics
 from driveguard.models import MODELS, get_model
+from driveguard.train import StepSampler, autocast_dtype, step_batches, to_device, train_step
 
 
 def _time(fn, repeats: int) -> float:
@@ -35,8 +41,6 @@ def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
             seconds = _time(lambda m=model, x=x, p=prev: m(x, p), repeats)
             result["frames_per_s"][f"{name} b{batch}"] = round(batch / seconds, 1)
     result["frames_per_s"].update(_onnx_runtime(width, height, repeats))
-    from driveguard.detect import Detector  # noqa: PLC0415
-
     detector = Detector().eval()
     for batch in (1, 8):
         x = torch.rand(batch, 3, height, width)
@@ -53,12 +57,10 @@ def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
 def _onnx_runtime(width: int, height: int, repeats: int) -> dict[str, float]:
     """STAE at batch 1 on ONNX Runtime, exported from the same (untrained) weights as above."""
     try:
-        import onnxruntime as ort  # noqa: PLC0415
+        import onnxruntime as ort  # noqa: PLC0415 - ONNX Runtime is an optional extra
     except ImportError:
         return {}
-    import tempfile  # noqa: PLC0415
-
-    from driveguard.restore import export_model  # noqa: PLC0415
+    from driveguard.restore import export_model  # noqa: PLC0415 - needs the onnx extra
 
     with tempfile.TemporaryDirectory() as folder:
         path = f"{folder}/stae.onnx"
@@ -93,10 +95,6 @@ def train_bench(
     Each repeat runs every setup once, in turn, so that their ratios come from one stretch
     of time on a noisy machine; the median of the repeats is reported.
     """
-    from driveguard.data import RestorationFrames  # noqa: PLC0415
-    from driveguard.losses import get_loss  # noqa: PLC0415
-    from driveguard.train import StepSampler, autocast_dtype, step_batches, to_device, train_step  # noqa: PLC0415
-
     device = torch.device("cpu")
     temporal = get_model(model).temporal
     warm = 3
@@ -169,11 +167,10 @@ def env_bench(
     and attacked then restored (GuardObservation with `run` or `onnx`), interleaved over
     `repeats` runs of `steps` timed steps after a reset; and the PSNR of the attacked and of
     the guarded frame against the clean one, averaged over the steps."""
-    import gymnasium as gym  # noqa: PLC0415
+    import gymnasium as gym  # noqa: PLC0415 - only for --env
 
     import simdata.envs  # noqa: F401, PLC0415 - registers the environments
-    from driveguard.envs import AttackObservation, GuardObservation  # noqa: PLC0415
-    from driveguard.metrics import image_metrics  # noqa: PLC0415
+    from driveguard.envs import AttackObservation, GuardObservation  # noqa: PLC0415 - only for --env
 
     if env not in ("town", "highway3d"):
         raise ValueError(f"unknown environment {env!r}; use town or highway3d")

@@ -17,6 +17,7 @@ from dataclasses import asdict
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from driveguard.data import RestorationFrames
 from driveguard.degrade import LEVELS, Profile
@@ -102,8 +103,6 @@ def filter_scores(data: str, profile: Profile, *, frames: int = 16, seed: int = 
 
 def calibrate(data: str, profiles: list[Profile] | None = None, *, frames: int = 16, progress: bool = True):
     """filter_scores of every candidate, best first by the levels 1-4 average."""
-    from tqdm import tqdm  # noqa: PLC0415
-
     profiles = candidates() if profiles is None else profiles
     rows = [
         filter_scores(data, p, frames=frames)

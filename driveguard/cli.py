@@ -21,7 +21,7 @@ def config_from_args(config_class, args: argparse.Namespace):
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from driveguard.train import TrainConfig, train  # noqa: PLC0415
+    from driveguard.train import TrainConfig, train
 
     cfg = config_from_args(TrainConfig, args)
     metrics = train(cfg, resume=args.resume, progress=not args.quiet)
@@ -36,7 +36,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_seg(args: argparse.Namespace) -> int:
-    from driveguard.segment import SegConfig, train_seg  # noqa: PLC0415
+    from driveguard.segment import SegConfig, train_seg
 
     cfg = config_from_args(SegConfig, args)
     metrics = train_seg(cfg, resume=args.resume, progress=not args.quiet)
@@ -53,7 +53,7 @@ def _cmd_train_seg(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from driveguard.evaluate import evaluate  # noqa: PLC0415
+    from driveguard.evaluate import evaluate
 
     evaluate(
         args.data,
@@ -72,7 +72,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_detect(args: argparse.Namespace) -> int:
-    from driveguard.detect import DetectConfig, train_detector  # noqa: PLC0415
+    from driveguard.detect import DetectConfig, train_detector
 
     cfg = config_from_args(DetectConfig, args)
     metrics = train_detector(cfg, progress=not args.quiet)
@@ -81,7 +81,7 @@ def _cmd_train_detect(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from driveguard.calibrate import calibrate, format_table  # noqa: PLC0415
+    from driveguard.calibrate import calibrate, format_table
 
     rows = calibrate(args.data, frames=args.frames, progress=not args.quiet)
     if args.out:
@@ -93,7 +93,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from driveguard.models import MODELS, count_parameters, get_model, multiply_adds  # noqa: PLC0415
+    from driveguard.models import MODELS, count_parameters, get_model, multiply_adds
 
     w, h = args.size
     print(f"{'model':6s} {'parameters':>11s} {'multiply-adds at ' + f'{w}x{h}':>26s}")
@@ -104,7 +104,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_restore(args: argparse.Namespace) -> int:
-    from driveguard.restore import restore  # noqa: PLC0415 - torch is imported only without --onnx
+    from driveguard.restore import restore
 
     report = restore(
         args.input,
@@ -124,15 +124,15 @@ def _cmd_restore(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from driveguard.restore import export  # noqa: PLC0415
+    from driveguard.restore import export
 
     print(f"wrote {export(args.run, args.out)}")
     return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from driveguard import bench  # noqa: PLC0415
-    from driveguard.bench import format_report, format_train_report, run_bench, train_bench  # noqa: PLC0415
+    from driveguard import bench
+    from driveguard.bench import format_report, format_train_report, run_bench, train_bench
 
     if args.env:
         result = bench.env_bench(

@@ -11,6 +11,7 @@ worker, and a resumed run sees the data an uninterrupted one would.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -248,8 +249,6 @@ class CityscapesFrames(_Frames):
         size: tuple[int, int] = (512, 256),
         attacks: str | Profile = DEFAULT_PROFILE,
     ) -> None:
-        from pathlib import Path  # noqa: PLC0415
-
         if split not in CITYSCAPES_SPLITS:
             raise ValueError(f"unknown split {split!r}; use one of {tuple(CITYSCAPES_SPLITS)}")
         root = Path(root)

@@ -90,7 +90,7 @@ class GuardObservation(_RGBWrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self, env: gym.Env, *, run=None, onnx=None, key: str | None = None, device: str = "cpu"
     ) -> None:
-        from driveguard.restore import OnnxRestorer, Stream, TorchRestorer  # noqa: PLC0415
+        from driveguard.restore import OnnxRestorer, Stream, TorchRestorer  # noqa: PLC0415 - torch or ONNX Runtime, on use
 
         if (run is None) == (onnx is None):
             raise ValueError("give exactly one of run= and onnx=")

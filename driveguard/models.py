@@ -18,6 +18,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 from torch.nn import functional as F
+from torch.utils.flop_counter import FlopCounterMode
 
 CHANNELS = (24, 48, 96, 192)
 
@@ -117,8 +118,6 @@ def count_parameters(model: nn.Module) -> int:
 
 def multiply_adds(model: AE, width: int = 512, height: int = 256) -> int:
     """Multiply-adds of one forward pass at width x height (torch's FLOP counter / 2)."""
-    from torch.utils.flop_counter import FlopCounterMode  # noqa: PLC0415
-
     x = torch.zeros(1, 3, height, width)
     was_training = model.training
     model.eval()

@@ -24,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float, to_uint8
+from simdata.classes import colorize
 from simdata.dataset.video import VideoWriter
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
@@ -112,12 +113,9 @@ class TorchRestorer:
     """A run folder's restorer (best.pt, else last.pt) on torch."""
 
     def __init__(self, run: str | Path, device: str = "cpu") -> None:
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415 - the ONNX path runs without torch
 
-        from driveguard.train import (
-            load_restorer,  # noqa: PLC0415
-            pick_device,  # noqa: PLC0415
-        )
+        from driveguard.train import load_restorer, pick_device  # noqa: PLC0415 - as torch
 
         self.torch = torch
         self.device = pick_device(device)
@@ -138,7 +136,7 @@ class OnnxRestorer:
 
     def __init__(self, path: str | Path) -> None:
         try:
-            import onnxruntime as ort  # noqa: PLC0415
+            import onnxruntime as ort  # noqa: PLC0415 - ONNX Runtime is an optional extra
         except ImportError as err:
             raise ValueError(f"--onnx needs onnxruntime ({err}); pip install -e '.[onnx]'") from None
         path = Path(path)
@@ -216,10 +214,9 @@ class Stream:
 
 def _segmenter(run: str | Path, device: str):
     """frame (H, W, 3) float -> its segmentation in CARLA's colours, (H, W, 3) float."""
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415 - the ONNX path runs without torch
 
-    from driveguard.segment import load_segnet, predict  # noqa: PLC0415
-    from simdata.classes import colorize  # noqa: PLC0415
+    from driveguard.segment import load_segnet, predict  # noqa: PLC0415 - as torch
 
     dev = torch.device(device if device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
     model = load_segnet(run, dev)
@@ -289,8 +286,8 @@ def restore(
 # -- export --------------------------------------------------------------------------------
 def export_model(model, path: str | Path, meta: dict[str, str]) -> None:
     """Write `model` (an AE, SCAE or STAE) to `path` as ONNX with `meta` in its metadata."""
-    import onnx  # noqa: PLC0415
-    import torch  # noqa: PLC0415
+    import onnx  # noqa: PLC0415 - onnx is an optional extra
+    import torch  # noqa: PLC0415 - the ONNX path runs without torch
 
     x = torch.rand(1, 3, 128, 256)
     names = ["frame", "previous"] if model.temporal else ["frame"]
@@ -318,7 +315,7 @@ def export_model(model, path: str | Path, meta: dict[str, str]) -> None:
 
 def export(run: str | Path, out: str | Path) -> Path:
     """Write the run's restorer as ONNX (dynamic batch, height and width) and check it."""
-    from driveguard.train import load_restorer  # noqa: PLC0415
+    from driveguard.train import load_restorer  # noqa: PLC0415 - as torch
 
     out = Path(out)
     if out.suffix.lower() != ".onnx":

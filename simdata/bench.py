@@ -29,8 +29,8 @@ def run_bench(
 ) -> dict[str, Any]:
     """Time `frames` frames of sim step + render + annotation (+ PNG writing, reported
     apart), as `simdata record` makes them. Returns the figures."""
-    from simdata.render.compat import select_platform  # noqa: PLC0415
-    from simdata.render.renderer import Renderer  # noqa: PLC0415
+    from simdata.render.compat import select_platform  # noqa: PLC0415 - OpenGL when a bench runs
+    from simdata.render.renderer import Renderer  # noqa: PLC0415 - OpenGL when a bench runs
 
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
@@ -113,10 +113,10 @@ def run_env_bench(
     Resets are not timed. For Highway3D the same steps of the bare highway-env scenario (no
     camera) are timed too, so the camera's share shows.
     """
-    import gymnasium as gym  # noqa: PLC0415
+    import gymnasium as gym  # noqa: PLC0415 - only for --env
 
     from simdata import envs  # noqa: PLC0415 - registers the environments
-    from simdata.render.compat import select_platform  # noqa: PLC0415
+    from simdata.render.compat import select_platform  # noqa: PLC0415 - OpenGL when a bench runs
 
     if env not in ENVS:
         raise ValueError(f"unknown environment {env!r}; valid: {', '.join(ENVS)}")
@@ -149,7 +149,7 @@ def run_env_bench(
             result["town"] = spec.recipe.name
         else:
             per_step = timed(lambda: gym.make("simdata/Highway3D-v0", scenario=scenario, size=size))
-            from simdata.town.highway import make_env  # noqa: PLC0415
+            from simdata.town.highway import make_env  # noqa: PLC0415 - highway-env only for it
 
             bare = timed(lambda: make_env(scenario))
             result["scenario"] = scenario

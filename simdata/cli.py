@@ -67,7 +67,7 @@ def non_negative_int(text: str) -> int:
 
 
 def _cmd_styles(args: argparse.Namespace) -> int:
-    from simdata.town.recipe import STYLE_ORDER  # noqa: PLC0415
+    from simdata.town.recipe import STYLE_ORDER
 
     for name, recipe in styles().items():
         # the five SUMO styles give town01..town05; the others are only built when asked for by --style
@@ -77,7 +77,7 @@ def _cmd_styles(args: argparse.Namespace) -> int:
 
 
 def _cmd_towns(args: argparse.Namespace) -> int:
-    from simdata.town.build import build_towns, plan_towns  # noqa: PLC0415 - keeps --help fast
+    from simdata.town.build import build_towns, plan_towns
 
     if args.towns is None and not args.imports:
         raise ValueError("say how many towns to build with --towns N (N >= 1), or give --import FILE")
@@ -135,7 +135,7 @@ def positive_float(text: str) -> float:
 
 
 def size_arg(text: str) -> tuple[int, int]:
-    from simdata.camera import parse_size  # noqa: PLC0415
+    from simdata.camera import parse_size
 
     try:
         return parse_size(text)
@@ -144,8 +144,8 @@ def size_arg(text: str) -> tuple[int, int]:
 
 
 def _cmd_record(args: argparse.Namespace) -> int:
-    from simdata.dataset.record import RecordConfig, record_episode  # noqa: PLC0415
-    from simdata.world.kinds import load_world  # noqa: PLC0415
+    from simdata.dataset.record import RecordConfig, record_episode
+    from simdata.world.kinds import load_world
 
     config = RecordConfig(
         frames=args.frames,
@@ -173,7 +173,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from simdata.dataset.generate import GenerateConfig, generate  # noqa: PLC0415
+    from simdata.dataset.generate import GenerateConfig, generate
 
     config = GenerateConfig(
         towns=args.towns,
@@ -234,7 +234,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from simdata.dataset.check import check_dataset, format_report  # noqa: PLC0415
+    from simdata.dataset.check import check_dataset, format_report
 
     with tqdm(desc="episodes", unit="episode", disable=True if args.quiet else None) as bar:
         report = check_dataset(args.dir, on_episode=lambda: bar.update(1))
@@ -244,7 +244,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _cmd_view(args: argparse.Namespace) -> int:
     if args.rerun:
-        from simdata.dataset.rrd import write_recording  # noqa: PLC0415
+        from simdata.dataset.rrd import write_recording
 
         name = args.episode.replace("/", "_") if args.episode else "dataset"
         out = Path(args.out) if args.out else Path(args.dir) / "view" / f"{name}.rrd"
@@ -253,7 +253,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
             f"{sum(logged.values())} frames of {len(logged)} episode(s) -> {out} (open it with: rerun {out})"
         )
         return 0
-    from simdata.dataset.view import view  # noqa: PLC0415
+    from simdata.dataset.view import view
 
     written = view(args.dir, episode=args.episode, out=args.out)
     for key, path in written.items():
@@ -262,7 +262,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from simdata.dataset.export import export  # noqa: PLC0415
+    from simdata.dataset.export import export
 
     counts = export(args.dir, args.out, args.format)
     frames = ", ".join(f"{split} {n}" for split, n in counts.items())
@@ -271,7 +271,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_actors(args: argparse.Namespace) -> int:
-    from simdata.dataset.gallery import render_actors  # noqa: PLC0415
+    from simdata.dataset.gallery import render_actors
 
     path = render_actors(Path(args.town), Path(args.out), size=args.size)
     if not args.quiet:
@@ -280,7 +280,7 @@ def _cmd_actors(args: argparse.Namespace) -> int:
 
 
 def _cmd_gallery(args: argparse.Namespace) -> int:
-    from simdata.dataset.gallery import render_gallery  # noqa: PLC0415
+    from simdata.dataset.gallery import render_gallery
 
     paths = render_gallery(
         Path(args.town), Path(args.out), size=args.size, seed=args.seed, presets=args.preset or None
@@ -291,7 +291,7 @@ def _cmd_gallery(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from simdata.bench import format_env_report, format_report, run_bench, run_env_bench  # noqa: PLC0415
+    from simdata.bench import format_env_report, format_report, run_bench, run_env_bench
 
     if args.env is not None:
         result = run_env_bench(args.env, size=args.size, steps=args.frames, scenario=args.scenario)

@@ -94,8 +94,8 @@ def cache_dir() -> Path:
 
 def town_for(style: str, seed: int) -> Path:
     """A built town of `style` (built once into the cache, then reused)."""
-    from simdata.town.build import TownSpec, build_town  # noqa: PLC0415
-    from simdata.town.recipe import get_style  # noqa: PLC0415
+    from simdata.town.build import TownSpec, build_town  # noqa: PLC0415 - loaded when an environment is made, not when registered
+    from simdata.town.recipe import get_style  # noqa: PLC0415 - loaded when an environment is made, not when registered
 
     recipe = get_style(style)
     if recipe.network.generator == "highway":
@@ -143,7 +143,7 @@ class TownEnv(gym.Env):
             )
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        from simdata.world.kinds import load_world  # noqa: PLC0415
+        from simdata.world.kinds import load_world  # noqa: PLC0415 - loaded when an environment is made, not when registered
 
         self.town_dir = Path(town) if town is not None else town_for(style, town_seed)
         self.camera = Camera(width, height)
@@ -162,7 +162,7 @@ class TownEnv(gym.Env):
     # -- gymnasium -----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        from simdata.town.traffic import Simulation  # noqa: PLC0415
+        from simdata.town.traffic import Simulation  # noqa: PLC0415 - loaded when an environment is made, not when registered
 
         if self._sim is not None:
             self._sim.close()
@@ -221,7 +221,7 @@ class TownEnv(gym.Env):
     # -- helpers -------------------------------------------------------------------------
     def _observe(self, snap) -> dict[str, np.ndarray]:
         if self._renderer is None:
-            from simdata.render.renderer import Renderer  # noqa: PLC0415
+            from simdata.render.renderer import Renderer  # noqa: PLC0415 - loaded when an environment is made, not when registered
 
             world, atlas, _ = self._world
             self._renderer = Renderer(world, atlas, self.camera)
@@ -256,7 +256,7 @@ class Camera3D(gym.Wrapper):
         max_length_m: float = 3000.0,
     ) -> None:
         super().__init__(env)
-        from simdata.town.recipe import get_style  # noqa: PLC0415
+        from simdata.town.recipe import get_style  # noqa: PLC0415 - loaded when an environment is made, not when registered
 
         if not hasattr(env.unwrapped, "road"):
             raise ValueError(f"{env} is not a highway-env environment (it has no road)")
@@ -279,9 +279,9 @@ class Camera3D(gym.Wrapper):
         return digest.hexdigest()
 
     def _ensure_world(self) -> None:
-        from simdata.render.renderer import Renderer  # noqa: PLC0415
-        from simdata.world.materials import build_atlas, build_materials  # noqa: PLC0415
-        from simdata.world.motorway import build_highway_world  # noqa: PLC0415
+        from simdata.render.renderer import Renderer  # noqa: PLC0415 - loaded when an environment is made, not when registered
+        from simdata.world.materials import build_atlas, build_materials  # noqa: PLC0415 - loaded when an environment is made, not when registered
+        from simdata.world.motorway import build_highway_world  # noqa: PLC0415 - loaded when an environment is made, not when registered
 
         lanes = highway.road_lanes(self.env.unwrapped.road, self.max_length_m)
         key = self._road_key(lanes)

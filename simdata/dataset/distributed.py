@@ -20,7 +20,7 @@ from simdata.folders import move_into_place, staging_dir
 
 def _import_ray():
     try:
-        import ray  # noqa: PLC0415
+        import ray  # noqa: PLC0415 - Ray is an optional extra
     except ImportError as err:
         raise ImportError(
             "the Ray backend needs Ray: `pip install -e '.[ray]'` (or `pip install ray==2.60.0`)"

@@ -99,7 +99,7 @@ class EpisodeWriter:
         self.tmp = staging_dir(self.final)
         for sub in (RGB_DIR, LABELS_DIR, DEPTH_DIR, INSTANCES_DIR):
             (self.tmp / sub).mkdir()
-        self._frames = open(self.tmp / FRAMES_JSONL, "w", encoding="utf-8")  # noqa: SIM115
+        self._frames = open(self.tmp / FRAMES_JSONL, "w", encoding="utf-8")
         self.n_frames = 0
         self._shape: tuple[int, int] | None = None
         self._done = False

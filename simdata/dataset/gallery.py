@@ -3,6 +3,8 @@ panels; `simdata actors`: each vehicle type and people standing and mid-stride."
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,10 @@ from simdata.classes import colorize
 from simdata.dataset import write_png
 from simdata.dataset.panels import panel
 from simdata.render.weather import PRESETS, lighting, preset
+from simdata.snapshot import PersonState, Snapshot, VehicleState
+from simdata.town.build import NET_FILE, VTYPES
+from simdata.town.network import read_network
+from simdata.world import actors
 from simdata.world.kinds import load_world, open_traffic
 
 
@@ -25,7 +31,7 @@ def render_gallery(
     presets: list[str] | None = None,
 ) -> list[Path]:
     """Render the same traffic snapshot from the same ego pose under each preset; returns the files."""
-    from simdata.render.renderer import Renderer  # noqa: PLC0415
+    from simdata.render.renderer import Renderer  # noqa: PLC0415 - OpenGL only when drawing
 
     names = presets or list(PRESETS)
     for name in names:
@@ -57,11 +63,6 @@ ACTOR_LINEUP = ("passenger", "van", "bus", "truck", "motorcycle", "bicycle")
 
 def _straight_lane(town_dir: Path) -> tuple[float, float, float]:
     """(x, y, yaw) at the start of the town's longest straight driving lane."""
-    import math  # noqa: PLC0415
-
-    from simdata.town.build import NET_FILE  # noqa: PLC0415
-    from simdata.town.network import read_network  # noqa: PLC0415
-
     net = read_network(Path(town_dir) / NET_FILE)
     best = max(
         (lane for lane in net.driving_lanes() if len(lane.shape) >= 2),
@@ -74,13 +75,7 @@ def _straight_lane(town_dir: Path) -> tuple[float, float, float]:
 def render_actors(town_dir: Path, out_path: Path, *, size: tuple[int, int] = (256, 160)) -> Path:
     """Each vehicle type, then people standing and mid-stride, each alone on a road of the
     town under ClearNoon: a row of RGB views over a row of their labels, in one PNG."""
-    import dataclasses  # noqa: PLC0415
-    import math  # noqa: PLC0415
-
-    from simdata.render.renderer import Renderer  # noqa: PLC0415
-    from simdata.snapshot import PersonState, Snapshot, VehicleState  # noqa: PLC0415
-    from simdata.town.build import VTYPES  # noqa: PLC0415
-    from simdata.world import actors  # noqa: PLC0415
+    from simdata.render.renderer import Renderer  # noqa: PLC0415 - OpenGL only when drawing
 
     world, atlas, _ = load_world(Path(town_dir))
     camera = Camera(*size)

@@ -8,6 +8,7 @@ episodes are skipped on a rerun; partial ones are redone.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import queue as queue_module
@@ -38,6 +39,7 @@ from simdata.dataset import (
 from simdata.dataset.record import RecordConfig
 from simdata.dataset.tasks import init_worker, record_task
 from simdata.town.build import build_towns, plan_towns
+from simdata.town.recipe import get_style
 
 TIMES = ("Noon", "Sunset", "Night")
 WEATHERS = ("Clear", "Cloudy", "Wet", "SoftRain", "HardRain", "Fog")
@@ -73,8 +75,6 @@ class GenerateConfig:
             raise ValueError(f"dynamic_fraction must be in [0, 1], got {self.dynamic_fraction}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
-        from simdata.town.recipe import get_style  # noqa: PLC0415
-
         for style in self.styles:
             get_style(style)  # an unknown style names the valid ones
         RecordConfig(
@@ -145,8 +145,6 @@ def plan_episodes(config: GenerateConfig, towns: list[str]) -> list[EpisodePlan]
 
 
 def _episode_matches(folder: Path, plan: EpisodePlan) -> bool:
-    import json  # noqa: PLC0415
-
     try:
         meta = json.loads((folder / EPISODE_JSON).read_text(encoding="utf-8"))
     except (OSError, ValueError):

@@ -65,7 +65,7 @@ def _log_town(rr, rec, prefix: str, root: Path, town: str) -> None:
 def _blueprint(prefix: str):
     """The viewer's layout for one episode: the world in 3D beside the camera's layers, the
     weather and the ego's speed under them."""
-    import rerun.blueprint as rrb  # noqa: PLC0415
+    import rerun.blueprint as rrb  # noqa: PLC0415 - rerun is an optional extra
 
     camera = f"{prefix}/world/camera"
     return rrb.Blueprint(

@@ -6,6 +6,7 @@ frame to the parent's progress bar.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import sys
@@ -36,8 +37,6 @@ def die_with_parent() -> None:
     hundreds of MB and the run's files; stopped or busy in C code, it still ends."""
     if not sys.platform.startswith("linux"):
         return
-    import ctypes  # noqa: PLC0415
-
     pr_set_pdeathsig = 1
     ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
     if os.getppid() == 1:  # the parent died before the call: nobody is left to signal us

@@ -76,7 +76,7 @@ def load(*, max_point_lights: int, shadow_texels: int):
         np.infty = np.inf  # pyrender 0.1.45 still uses the alias numpy 2 removed
     try:
         import pyrender  # noqa: PLC0415 - needs PYOPENGL_PLATFORM set first
-        import pyrender.renderer as prenderer  # noqa: PLC0415
+        import pyrender.renderer as prenderer  # noqa: PLC0415 - as pyrender above
     except ImportError as err:
         raise RenderError(f"cannot import pyrender on {platform}: {err}; run `make setup`") from err
     if pyrender.__version__ != PYRENDER_VERSION:
@@ -93,7 +93,7 @@ def load(*, max_point_lights: int, shadow_texels: int):
     _ordered_scene_nodes(pyrender.Scene)
     # the shadow map covers only the view's surroundings; pyrender's 2048 texels cost a
     # 4-megapixel depth pass per frame on a software rasteriser
-    import pyrender.light as plight  # noqa: PLC0415
+    import pyrender.light as plight  # noqa: PLC0415 - as pyrender above
 
     plight.SHADOW_TEX_SZ = prenderer.SHADOW_TEX_SZ = shadow_texels
     _PYRENDER = pyrender
@@ -156,8 +156,8 @@ def _fast_uniforms() -> None:
     """pyrender sets ~20 uniforms per draw, each a glGetUniformLocation plus a checked
     PyOpenGL call; that Python overhead cost more than drawing. Cache each program's
     locations and call the raw GL entry points."""
-    from OpenGL.raw.GL.VERSION import GL_2_0 as gl  # noqa: PLC0415
-    from pyrender.shader_program import ShaderProgram  # noqa: PLC0415
+    from OpenGL.raw.GL.VERSION import GL_2_0 as gl  # noqa: PLC0415 - once the platform is set
+    from pyrender.shader_program import ShaderProgram  # noqa: PLC0415 - once the platform is set
 
     c_float_p = ctypes.POINTER(ctypes.c_float)
     vec_f = {1: gl.glUniform1f, 2: gl.glUniform2f, 3: gl.glUniform3f, 4: gl.glUniform4f}
@@ -191,7 +191,7 @@ def _share_egl_display() -> None:
     """Every pyrender context on EGL uses the one default display, and pyrender terminates it
     when any context is deleted, breaking all the others. Terminate it with the last one, so
     several Renderers (several environments in one process) can live side by side."""
-    from pyrender.platforms import egl  # noqa: PLC0415
+    from pyrender.platforms import egl  # noqa: PLC0415 - once the platform is set
 
     live = [0]
     init = egl.EGLPlatform.init_context
@@ -201,7 +201,7 @@ def _share_egl_display() -> None:
         live[0] += 1
 
     def delete_context(self):
-        from OpenGL.EGL import eglDestroyContext, eglTerminate  # noqa: PLC0415
+        from OpenGL.EGL import eglDestroyContext, eglTerminate  # noqa: PLC0415 - EGL only
 
         if self._egl_display is None:
             return
@@ -221,7 +221,7 @@ def _stabilise_osmesa_context_key() -> None:
     """On OSMesa with PyOpenGL >= 3.1.4, getContext() returns a new pointer object on every
     call and pyrender keys its shader cache on it, recompiling shaders on every draw. Key it
     on the pointer's address instead."""
-    from OpenGL import contextdata  # noqa: PLC0415
+    from OpenGL import contextdata  # noqa: PLC0415 - once the platform is set
 
     original = contextdata.getContext
 

@@ -162,7 +162,7 @@ class _Instanced:
         if self.prim._vaid is None:  # not uploaded yet: pyrender will upload these
             self.prim.poses = poses
             return
-        from OpenGL import GL  # noqa: PLC0415
+        from OpenGL import GL  # noqa: PLC0415 - after compat.load() has set the platform
 
         data = np.ascontiguousarray(np.transpose(poses, [0, 2, 1]).reshape(-1), dtype=np.float32)
         GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self.prim._buffers[1])

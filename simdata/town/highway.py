@@ -40,7 +40,7 @@ LANES_FILE = "lanes.json"  # a highway town's road geometry, as net.net.xml is a
 def import_highway_env():
     """gymnasium and highway_env, with the fix in the message if either is missing."""
     try:
-        import gymnasium  # noqa: PLC0415
+        import gymnasium  # noqa: PLC0415 - highway-env and gymnasium load on first use
         import highway_env  # noqa: F401, PLC0415 - registers highway-env's environments
     except ImportError as err:
         raise ImportError(
@@ -287,7 +287,7 @@ class HighwayTraffic:
             raise ValueError(f"step_length_s must be positive, got {step_length_s}")
         if warmup_s < 0:
             raise ValueError(f"warmup_s must be >= 0, got {warmup_s}")
-        from highway_env.vehicle.behavior import IDMVehicle  # noqa: PLC0415
+        from highway_env.vehicle.behavior import IDMVehicle  # noqa: PLC0415 - loaded by make_env
 
         self.scenario = scenario
         self.step_length_s = step_length_s

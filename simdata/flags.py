@@ -1,0 +1,115 @@
+"""Command-line flags for both commands (`simdata`, `driveguard`): argparse types that name a
+bad value, a help formatter that shows each default, and flags made from config dataclasses,
+so that each default is written once, in the dataclass."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import Any
+
+from simdata.camera import parse_size
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, with each flag's default after its help unless the help states it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if not action.option_strings or default is None or default is False or default == []:
+            return text
+        if default is argparse.SUPPRESS or "default" in text:
+            return text
+        if isinstance(default, tuple):
+            default = "x".join(map(str, default))  # a WxH size
+        return f"{text} (default: {str(default).replace('%', '%%')})"
+
+
+def with_defaults_shown(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """`parser` and each of its sub-commands formatted by HelpFormatter."""
+    parser.formatter_class = HelpFormatter
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                with_defaults_shown(sub)
+    return parser
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1, with an error that names the value."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0, with an error that names the value."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a number > 0, with an error that names the value."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
+    return value
+
+
+def size_arg(text: str) -> tuple[int, int]:
+    """argparse type: WxH, such as 512x256."""
+    try:
+        return parse_size(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def field_default(config_class: type, name: str) -> Any:
+    """The default of field `name` of a dataclass (argparse.SUPPRESS-free: raises if it has none)."""
+    for f in dataclasses.fields(config_class):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+            raise ValueError(f"{config_class.__name__}.{name} has no default")
+    raise AttributeError(f"{config_class.__name__} has no field {name!r}")
+
+
+def config_flags(parser: argparse.ArgumentParser, config_class: type, flags: dict[str, dict[str, Any]]) -> None:
+    """One `--name` flag (underscores as dashes) per field of `config_class` named in `flags`,
+    whose values are argparse's other keywords (help, type, metavar, choices). The default is
+    the field's own; a field without one makes a required flag."""
+    fields = {f.name: f for f in dataclasses.fields(config_class)}
+    for name, options in flags.items():
+        if name not in fields:
+            raise AttributeError(f"{config_class.__name__} has no field {name!r}")
+        f = fields[name]
+        options = dict(options)
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            options.setdefault("required", True)
+        else:
+            options["default"] = field_default(config_class, name)
+        parser.add_argument("--" + name.replace("_", "-"), **options)
+
+
+def config_from_args(config_class: type, args: argparse.Namespace, **given: Any):
+    """A config dataclass from the parsed flags of its fields' names (the others keep their
+    defaults); `given` sets fields that no flag of that name holds."""
+    for f in dataclasses.fields(config_class):
+        if f.name not in given and hasattr(args, f.name):
+            given[f.name] = getattr(args, f.name)
+    return config_class(**given)
