@@ -15,8 +15,6 @@ gated row: a restorer applied only to the frames the detector flags.
 
 from __future__ import annotations
 
-import math
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -25,15 +23,12 @@ import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
-from tqdm import tqdm
 
 from driveguard import checkpoint
-from driveguard.checkpoint import BEST, LAST
 from driveguard.data import RestorationFrames
 from driveguard.degrade import ARTIFACTS, DEFAULT_PROFILE, LEVELS, NOISES, Attack, get_profile, sample_attack
-from driveguard.train import _log_row, batch_indices, cosine_lr, pick_device, stop_if_diverged
+from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 
-LOG = "log.csv"
 THRESHOLD = 0.5  # P(attacked) above which a frame counts as attacked
 
 
@@ -159,11 +154,53 @@ def _threshold(model: Detector, cfg: DetectConfig, device: torch.device) -> floa
     return float(max(THRESHOLD, np.quantile(scores, 0.99))) if len(scores) else THRESHOLD
 
 
+class _Detecting:
+    """The detector in the training loop (driveguard.loop)."""
+
+    def __init__(self, cfg: DetectConfig, model: Detector, optimizer, device) -> None:
+        self.cfg, self.model, self.optimizer, self.device = cfg, model, optimizer, device
+
+    def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
+        x, level = batch
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        logit, level_logits = self.model(x)
+        loss = F.binary_cross_entropy_with_logits(logit, (level > 0).float()) + 0.5 * F.cross_entropy(
+            level_logits, level
+        )
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return loss, len(x)
+
+    def evaluate(self, step: int, epoch: int) -> tuple[float, dict[str, Any], dict[str, Any]]:
+        metrics = _validate(self.model, self.cfg, self.device)
+        columns = dict(metrics)
+        self.model.eval()
+        metrics["threshold"] = _threshold(self.model, self.cfg, self.device)
+        self.model.train()
+        return metrics["val_auroc"], metrics, columns
+
+    def state(self, step: int, epoch: int, best: float, metrics: dict[str, Any]) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "model_name": "detector",
+            "threshold": metrics["threshold"],
+            "arch": Detector.arch,
+            "step": step,
+            "config": asdict(self.cfg),
+            "attacks": self.cfg.attacks,
+            "metrics": metrics,
+        }
+
+
+VALIDATE_EVERY = 250  # steps
+
+
 def train_detector(cfg: DetectConfig, *, progress: bool = True) -> dict[str, Any]:
     """Train the detector; returns the last validation metrics and images/s."""
     out, device = Path(cfg.out), pick_device(cfg.device)
-    if (out / LAST).exists():
-        raise FileExistsError(f"{out} already holds a detector run; choose another --out or delete it")
+    open_run(out, False, device, what="detector run")
     torch.manual_seed(cfg.seed)
     data = RestorationFrames(
         cfg.data, "train", crop=cfg.crop, augment=True, level=0, seed=cfg.seed, attacks=cfg.attacks
@@ -172,57 +209,27 @@ def train_detector(cfg: DetectConfig, *, progress: bool = True) -> dict[str, Any
     model = Detector().to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
     steps_per_epoch = max(1, len(data) // cfg.batch_size)
-    metrics: dict[str, Any] = {}
-    best = -math.inf
-    with checkpoint.run_folder(out):
-        bar = tqdm(total=cfg.steps, desc="detector", unit="step", disable=None if progress else True)
-        started, images = time.perf_counter(), 0
+
+    def batches():
         for step in range(cfg.steps):
-            epoch = step // steps_per_epoch
-            data.set_epoch(epoch)
+            data.set_epoch(step // steps_per_epoch)
             indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
             x, level = _batch([data[int(i)]["clean"] for i in indices], cfg, step)
-            x, level = x.to(device), level.to(device)
-            for group in optimizer.param_groups:
-                group["lr"] = cosine_lr(cfg.lr, cfg.warmup, step, cfg.steps)
-            logit, level_logits = model(x)
-            loss = F.binary_cross_entropy_with_logits(logit, (level > 0).float()) + 0.5 * F.cross_entropy(
-                level_logits, level
-            )
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            stop_if_diverged(loss.item(), step + 1, out)
-            images += len(indices)
-            bar.update(1)
-            bar.set_postfix(
-                loss=f"{loss.item():.3f}", img_s=f"{images / (time.perf_counter() - started):.1f}"
-            )
-            row: dict[str, Any] = {"step": step + 1, "loss": loss.item()}
-            if (step + 1) % 250 == 0 or step + 1 == cfg.steps:
-                metrics = _validate(model, cfg, device)
-                row.update(metrics)
-                model.eval()
-                metrics["threshold"] = _threshold(model, cfg, device)
-                model.train()
-                state = {
-                    "model": model.state_dict(),
-                    "model_name": "detector",
-                    "threshold": metrics["threshold"],
-                    "arch": Detector.arch,
-                    "step": step + 1,
-                    "config": asdict(cfg),
-                    "attacks": cfg.attacks,
-                    "metrics": metrics,
-                }
-                checkpoint.save(state, out / LAST)
-                if metrics["val_auroc"] > best:
-                    best = metrics["val_auroc"]
-                    checkpoint.save(state, out / BEST)
-            _log_row(out / LOG, row, ["step", "loss", "val_auroc", "val_level_accuracy"])
-        bar.close()
-    metrics["images_per_s"] = images / max(time.perf_counter() - started, 1e-9)
-    return metrics
+            yield x.to(device), level.to(device)
+
+    plan = Plan(
+        out,
+        total=cfg.steps,
+        steps_per_epoch=steps_per_epoch,
+        lr=lambda i: cosine_lr(cfg.lr, cfg.warmup, i, cfg.steps),
+        desc="detector",
+        log_fields=["step", "loss", "val_auroc", "val_level_accuracy"],
+        validate_every=VALIDATE_EVERY,
+        higher_is_better=True,
+        progress=progress,
+    )
+    with checkpoint.run_folder(out):
+        return fit(_Detecting(cfg, model, optimizer, device), plan, batches())
 
 
 def load_detector(run: str | Path, device: torch.device | str = "cpu") -> Detector:

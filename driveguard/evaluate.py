@@ -25,9 +25,10 @@ from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
 from driveguard.detect import detection_report, format_detection, load_detector
 from driveguard.detect import predict as detect_predict
 from driveguard.filters import FILTERS, choose_parameters, get_filter
+from driveguard.loop import pick_device
 from driveguard.metrics import Confusion, image_metrics, relative_drop
 from driveguard.segment import load_segnet, predict
-from driveguard.train import load_restorer, pick_device
+from driveguard.train import load_restorer
 from simdata.classes import CLASSES, colorize
 
 LEVELS = (0, 1, 2, 3, 4)

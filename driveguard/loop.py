@@ -82,7 +82,11 @@ def open_run(out: Path, resume: bool, device: torch.device | str, what: str = "r
             raise FileNotFoundError(f"nothing to resume: {path} does not exist")
         return checkpoint.load(path, device)
     if path.exists():
-        hint = "pass --resume to continue it, or choose another --out" if what == "run" else "choose another --out"
+        hint = (
+            "pass --resume to continue it, or choose another --out"
+            if what == "run"
+            else "choose another --out"
+        )
         raise FileExistsError(f"{out} already holds a {what}; {hint}")
     return None
 
@@ -136,7 +140,13 @@ def fit(trainer: Trainer, plan: Plan, batches: Iterable[Any]) -> dict[str, Any]:
     best = plan.best if plan.best is not None else (-math.inf if plan.higher_is_better else math.inf)
     lead = plan.rank == 0
     writer = _tensorboard(out) if plan.tensorboard and lead else None
-    bar = tqdm(total=plan.total, initial=step, desc=plan.desc, unit="step", disable=None if plan.progress and lead else True)
+    bar = tqdm(
+        total=plan.total,
+        initial=step,
+        desc=plan.desc,
+        unit="step",
+        disable=None if plan.progress and lead else True,
+    )
     started, images, validating = time.perf_counter(), 0, 0.0
     for batch in batches:
         if step >= plan.total:

@@ -115,7 +115,8 @@ class TorchRestorer:
     def __init__(self, run: str | Path, device: str = "cpu") -> None:
         import torch  # noqa: PLC0415 - the ONNX path runs without torch
 
-        from driveguard.train import load_restorer, pick_device  # noqa: PLC0415 - as torch
+        from driveguard.loop import pick_device  # noqa: PLC0415 - as torch
+        from driveguard.train import load_restorer  # noqa: PLC0415 - as torch
 
         self.torch = torch
         self.device = pick_device(device)

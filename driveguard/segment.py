@@ -14,8 +14,6 @@ any softening of a frame (a restorer's, a filter's) as a change of class.
 
 from __future__ import annotations
 
-import math
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -26,16 +24,13 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 from torch.utils.data import Dataset as TorchDataset
-from tqdm import tqdm
 
 from driveguard import checkpoint
-from driveguard.checkpoint import BEST, LAST
+from driveguard.checkpoint import LAST
 from driveguard.data import FrameCache, check_crop, load_split
+from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 from driveguard.metrics import IGNORE, Confusion
-from driveguard.train import _log_row, batch_indices, cosine_lr, pick_device, stop_if_diverged
 from simdata import classes
-
-LOG = "log.csv"
 
 
 class SepConv(nn.Module):
@@ -237,6 +232,47 @@ def evaluate_seg(model: SegNet, root: str, split: str, frames: int, device: torc
     }
 
 
+class _Segmenter:
+    """The segmentation model in the training loop (driveguard.loop)."""
+
+    def __init__(self, cfg: SegConfig, model: SegNet, optimizer, weights: torch.Tensor, device) -> None:
+        self.cfg, self.model, self.optimizer, self.weights, self.device = (
+            cfg,
+            model,
+            optimizer,
+            weights,
+            device,
+        )
+
+    def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
+        x, y = (t.to(self.device) for t in batch)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        loss = F.cross_entropy(self.model(x), y, weight=self.weights, ignore_index=IGNORE)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return loss, len(x)
+
+    def evaluate(self, step: int, epoch: int) -> tuple[float, dict[str, Any], dict[str, Any]]:
+        metrics = evaluate_seg(self.model, self.cfg.data, "val", self.cfg.val_frames, self.device)
+        columns = {"val_miou": metrics["miou"], "val_pixel_accuracy": metrics["pixel_accuracy"]}
+        return metrics["miou"], metrics, columns
+
+    def state(self, step: int, epoch: int, best: float, metrics: dict[str, Any]) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "model_name": "segnet",
+            "arch": SegNet.arch,
+            "step": step,
+            "epoch": epoch,
+            "best_val": best,
+            "config": asdict(self.cfg),
+            "metrics": metrics,
+        }
+
+
 def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
     """Train the segmentation model on clean train frames; returns the last val metrics."""
     out, device = Path(cfg.out), pick_device(cfg.device)
@@ -247,78 +283,47 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     SegFrames(cfg.data, "val")  # fail now if there is no val split
     model = SegNet().to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    step, best, metrics = 0, -math.inf, {}
-    if resume:
-        if not (out / LAST).is_file():
-            raise FileNotFoundError(f"nothing to resume: {out / LAST} does not exist")
-        ckpt = _segnet_checkpoint(
-            out / LAST, device, f"delete {out} to train a new one there, or choose another --out"
-        )
+    ckpt = open_run(out, resume, device)
+    if ckpt is not None:
+        _check_segnet(ckpt, out / LAST, f"delete {out} to train a new one there, or choose another --out")
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
-        step, best, metrics = ckpt["step"], ckpt["best_val"], ckpt["metrics"]
-    elif (out / LAST).exists():
-        raise FileExistsError(
-            f"{out} already holds a run; pass --resume to continue it, or choose another --out"
-        )
-    with checkpoint.run_folder(out):
-        weights = class_weights(data, cfg.balance).to(device)
-        steps_per_epoch = max(1, len(data) // cfg.batch_size)
-        total = (
-            cfg.epochs * steps_per_epoch
-            if not cfg.max_steps
-            else min(cfg.max_steps, cfg.epochs * steps_per_epoch)
-        )
-        bar = tqdm(total=total, initial=step, desc="segnet", unit="step", disable=not progress)
-        started, images = time.perf_counter(), 0
-        model.train()
-        while step < total:
-            epoch = step // steps_per_epoch
-            data.set_epoch(epoch)
+    steps_per_epoch = max(1, len(data) // cfg.batch_size)
+    total = (
+        cfg.epochs * steps_per_epoch
+        if not cfg.max_steps
+        else min(cfg.max_steps, cfg.epochs * steps_per_epoch)
+    )
+    start = ckpt["step"] if ckpt is not None else 0
+
+    def batches():
+        for step in range(start, total):
+            data.set_epoch(step // steps_per_epoch)
             indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
             samples = [data[int(i)] for i in indices]
-            x = torch.stack([s["rgb"] for s in samples]).to(device)
-            y = torch.stack([s["labels"] for s in samples]).to(device)
-            for group in optimizer.param_groups:
-                group["lr"] = cosine_lr(cfg.lr, cfg.warmup, step, total)
-            loss = F.cross_entropy(model(x), y, weight=weights, ignore_index=IGNORE)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            step += 1
-            stop_if_diverged(loss.item(), step, out)
-            images += len(samples)
-            bar.update(1)
-            seconds = time.perf_counter() - started
-            bar.set_postfix(loss=f"{loss.item():.3f}", img_s=f"{images / seconds:.1f}")
-            row: dict[str, Any] = {"step": step, "epoch": epoch, "loss": loss.item()}
-            if step % steps_per_epoch == 0 or step == total:
-                metrics = evaluate_seg(model, cfg.data, "val", cfg.val_frames, device)
-                row.update({"val_miou": metrics["miou"], "val_pixel_accuracy": metrics["pixel_accuracy"]})
-                state = {
-                    "model": model.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "model_name": "segnet",
-                    "arch": SegNet.arch,
-                    "step": step,
-                    "epoch": epoch,
-                    "best_val": max(best, metrics["miou"]),
-                    "config": asdict(cfg),
-                    "metrics": metrics,
-                }
-                checkpoint.save(state, out / LAST)
-                if metrics["miou"] > best:
-                    best = metrics["miou"]
-                    checkpoint.save(state, out / BEST)
-            _log_row(out / LOG, row, ["step", "epoch", "loss", "val_miou", "val_pixel_accuracy"])
-        bar.close()
-        metrics["images_per_s"] = images / max(time.perf_counter() - started, 1e-9)
-        return metrics
+            yield torch.stack([s["rgb"] for s in samples]), torch.stack([s["labels"] for s in samples])
+
+    plan = Plan(
+        out,
+        total=total,
+        steps_per_epoch=steps_per_epoch,
+        lr=lambda i: cosine_lr(cfg.lr, cfg.warmup, i, total),
+        desc="segnet",
+        log_fields=["step", "epoch", "loss", "val_miou", "val_pixel_accuracy"],
+        start=start,
+        best=ckpt["best_val"] if ckpt is not None else None,
+        higher_is_better=True,
+        progress=progress,
+        metrics=ckpt["metrics"] if ckpt is not None else {},
+    )
+    with checkpoint.run_folder(out):
+        weights = class_weights(data, cfg.balance).to(device)
+        model.train()
+        return fit(_Segmenter(cfg, model, optimizer, weights, device), plan, batches())
 
 
-def _segnet_checkpoint(path: Path, device: torch.device, fix: str) -> dict[str, Any]:
-    """The checkpoint at `path`, refused when it is not of this SegNet (`fix` says what to do)."""
-    ckpt = checkpoint.load(path, device)
+def _check_segnet(ckpt: dict[str, Any], path: Path, fix: str) -> dict[str, Any]:
+    """`ckpt` (read from `path`), refused when it is not of this SegNet (`fix` says what to do)."""
     if ckpt.get("model_name") != "segnet":
         raise ValueError(f"{path} is a {ckpt.get('model_name')} checkpoint, not a segmentation model")
     if ckpt.get("arch") != SegNet.arch:
@@ -331,8 +336,10 @@ def _segnet_checkpoint(path: Path, device: torch.device, fix: str) -> dict[str, 
 
 def load_segnet(run: str | Path, device: torch.device) -> SegNet:
     path = checkpoint.find(run, "segmentation checkpoint", "train one with `driveguard train-seg`")
-    ckpt = _segnet_checkpoint(
-        path, device, f"train a new one with `driveguard train-seg --out {run}-new` (or delete {run})"
+    ckpt = _check_segnet(
+        checkpoint.load(path, device),
+        path,
+        f"train a new one with `driveguard train-seg --out {run}-new` (or delete {run})",
     )
     model = SegNet().to(device)
     model.load_state_dict(ckpt["model"])

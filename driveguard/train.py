@@ -10,11 +10,8 @@ peak; or the paper's constant 1e-4), so a resumed run needs no scheduler state.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import math
 import os
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -22,17 +19,14 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from driveguard import checkpoint
-from driveguard.checkpoint import BEST, LAST
+from driveguard.checkpoint import LAST
 from driveguard.data import CityscapesFrames, Joined, RestorationFrames
 from driveguard.degrade import DEFAULT_PROFILE, get_profile
+from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 from driveguard.losses import get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
-
-LOG = "log.csv"
-
 
 SCHEDULES = {"cosine": 4e-3, "paper": 1e-4}  # name -> default peak learning rate
 PRECISIONS = ("auto", "fp32", "bf16")
@@ -95,16 +89,6 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if not 0.0 <= self.warmup < 1.0:
             raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
-
-
-def cosine_lr(peak: float, warmup: float, step: int, total: int) -> float:
-    """Linear warm-up over `warmup` of the `total` steps, then a cosine from `peak` to 1% of it."""
-    warm = max(1, round(warmup * total))
-    if step < warm:
-        return peak * (step + 1) / warm
-    t = (step - warm) / max(1, total - warm)
-    floor = 0.01 * peak
-    return floor + (peak - floor) * 0.5 * (1.0 + math.cos(math.pi * min(t, 1.0)))
 
 
 def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
@@ -188,32 +172,6 @@ def step_batches(data, sampler: StepSampler, workers: int):
     )
 
 
-def batch_indices(seed: int, step: int, steps_per_epoch: int, n: int, batch_size: int) -> np.ndarray:
-    """The sample indices of `step`: a slice of its epoch's permutation, seeded by (seed, epoch)."""
-    epoch, k = divmod(step, steps_per_epoch)
-    order = np.random.default_rng([seed, epoch]).permutation(n)
-    return order[k * batch_size : (k + 1) * batch_size]
-
-
-class Diverged(ValueError):
-    """Training met a NaN or infinite loss; the checkpoints on disk are the last good ones."""
-
-
-def stop_if_diverged(loss: float, step: int, out: Path) -> None:
-    """Raise Diverged, naming the step and what is saved, if `loss` is not a finite number."""
-    if math.isfinite(loss):
-        return
-    saved = (
-        f"{out / LAST} keeps the last good state (step {checkpoint.load(out / LAST)['step']})"
-        if (out / LAST).is_file()
-        else "nothing was saved yet"
-    )
-    raise Diverged(
-        f"the loss became {loss} at step {step}; training stopped and {saved}. Try a lower --lr "
-        "in a new --out"
-    )
-
-
 def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
     """The TrainConfig a checkpoint was trained with. Checkpoints from before attack profiles
     and schedules were trained under the `strong` attacks at the paper's constant rate."""
@@ -221,12 +179,6 @@ def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
     saved["crop"] = tuple(saved["crop"])
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     return TrainConfig(**{k: v for k, v in saved.items() if k in known})
-
-
-def pick_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
 
 
 def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
@@ -303,6 +255,48 @@ def _distributed(device: torch.device) -> tuple[int, int]:
     return dist.get_rank(), world
 
 
+LOG_FIELDS = ["step", "epoch", "loss", "lr"] + [
+    f"val{lv}_{m}" for lv in range(5) for m in ("mse", "psnr", "ssim")
+]
+
+
+class _Restorer:
+    """A restorer in the training loop (driveguard.loop): one step, validation, checkpoints."""
+
+    def __init__(self, cfg: TrainConfig, net, model, optimizer, scaler, amp_dtype, device) -> None:
+        self.cfg, self.net, self.model, self.optimizer = cfg, net, model, optimizer
+        self.scaler, self.amp_dtype, self.device = scaler, amp_dtype, device
+        self.loss_fn = get_loss(cfg.loss)
+
+    def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
+        batch = to_device(batch, self.device)
+        loss = train_step(self.net, batch, self.optimizer, self.scaler, self.loss_fn, self.amp_dtype, lr)
+        return loss, len(batch["clean"])
+
+    def evaluate(self, step: int, epoch: int) -> tuple[float, dict[str, Any], dict[str, Any]]:
+        cfg = self.cfg
+        metrics = validate(
+            self.model, cfg.data, self.model.temporal, self.device, cfg.val_frames, cfg.seed, cfg.attacks
+        )
+        score = metrics["mean_1_4"]["mse"] + 0.1 * (1 - metrics["mean_1_4"]["ssim"])
+        columns = {f"val{lv}_{m}": metrics[str(lv)][m] for lv in range(5) for m in ("mse", "psnr", "ssim")}
+        return score, metrics, columns
+
+    def state(self, step: int, epoch: int, best: float, metrics: dict[str, Any]) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "model_name": self.cfg.model,
+            "model_args": {"channels": list(self.model.channels)},
+            "step": step,
+            "epoch": epoch,
+            "best_val": best,
+            "config": asdict(self.cfg),
+            "metrics": metrics,
+            "parameters": count_parameters(self.model),
+        }
+
+
 def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
     """Train (or continue) the run in cfg.out; returns the last validation metrics.
 
@@ -315,15 +309,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         device = torch.device("cuda", int(os.environ["LOCAL_RANK"]))
     rank, world = _distributed(device)
     torch.manual_seed(cfg.seed)
-    ckpt = None
-    if resume:
-        path = out / LAST
-        if not path.is_file():
-            raise FileNotFoundError(f"nothing to resume: {path} does not exist")
-        ckpt = checkpoint.load(path, device)
+    ckpt = open_run(out, resume, device) if resume or rank == 0 else None
+    if ckpt is not None:
         if ckpt["model_name"] != cfg.model:
             raise ValueError(
-                f"{path} holds a {ckpt['model_name']} model, but this run asks for {cfg.model}; "
+                f"{out / LAST} holds a {ckpt['model_name']} model, but this run asks for {cfg.model}; "
                 f"use --model {ckpt['model_name']}, or another --out"
             )
         # the run's own settings; only how long, where and how fast may change
@@ -337,10 +327,6 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             workers=cfg.workers,
             precision=cfg.precision,
         )
-    elif (out / LAST).exists() and rank == 0:
-        raise FileExistsError(
-            f"{out} already holds a run; pass --resume to continue it, or choose another --out"
-        )
     model = get_model(cfg.model, **(ckpt.get("model_args", {}) if ckpt else {})).to(device)
     if device.type == "cpu":
         model = model.to(memory_format=torch.channels_last)
@@ -352,7 +338,6 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     amp_dtype = autocast_dtype(cfg.precision, device)
     scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
-    loss_fn = get_loss(cfg.loss)
     temporal = model.temporal
     sampling = dict(temporal=temporal, crop=cfg.crop, augment=True, seed=cfg.seed, attacks=cfg.attacks)
     data = RestorationFrames(cfg.data, "train", cache=True, **sampling)
@@ -363,98 +348,31 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     total = cfg.epochs * steps_per_epoch
     if cfg.max_steps:
         total = min(total, cfg.max_steps)
-    step, best = 0, math.inf
+    step, best = 0, None
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         step, best = ckpt["step"], ckpt["best_val"]
+    plan = Plan(
+        out,
+        total=total,
+        steps_per_epoch=steps_per_epoch,
+        lr=lambda i: learning_rate(cfg, i, total),
+        desc=f"{cfg.model}/{cfg.loss}",
+        log_fields=LOG_FIELDS,
+        start=step,
+        best=best,
+        rank=rank,
+        world=world,
+        tensorboard=True,
+        progress=progress,
+        metrics=ckpt["metrics"] if ckpt is not None else {},
+    )
     with checkpoint.run_folder(out):
-        writer = _tensorboard(out) if rank == 0 else None
-        metrics: dict[str, Any] = ckpt["metrics"] if ckpt is not None else {}
-        bar = tqdm(
-            total=total,
-            initial=step,
-            desc=f"{cfg.model}/{cfg.loss}",
-            unit="step",
-            disable=None if progress and rank == 0 else True,
-        )
         model.train()
-        started, images, validating = time.perf_counter(), 0, 0.0  # images/s leaves validation out
         sampler = StepSampler(cfg.seed, step, total, steps_per_epoch, len(data), cfg.batch_size, rank, world)
-        for batch in step_batches(data, sampler, cfg.workers):  # this rank's shard of each batch
-            epoch, lr = step // steps_per_epoch, learning_rate(cfg, step, total)
-            loss = train_step(net, to_device(batch, device), optimizer, scaler, loss_fn, amp_dtype, lr)
-            step += 1
-            stop_if_diverged(loss.item(), step, out)
-            images += len(batch["clean"]) * world
-            bar.update(1)
-            seconds = time.perf_counter() - started - validating
-            bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{images / seconds:.1f}")
-            end_of_epoch = step % steps_per_epoch == 0 or step == total
-            row = {"step": step, "epoch": epoch, "loss": loss.item(), "lr": lr}
-            if end_of_epoch and rank == 0:
-                t0 = time.perf_counter()
-                metrics = validate(model, cfg.data, temporal, device, cfg.val_frames, cfg.seed, cfg.attacks)
-                validating += time.perf_counter() - t0
-                score = metrics["mean_1_4"]["mse"] + 0.1 * (1 - metrics["mean_1_4"]["ssim"])
-                row.update(
-                    {f"val{lv}_{m}": metrics[str(lv)][m] for lv in range(5) for m in ("mse", "psnr", "ssim")}
-                )
-                state = {
-                    "model": model.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "model_name": cfg.model,
-                    "model_args": {"channels": list(model.channels)},
-                    "step": step,
-                    "epoch": epoch,
-                    "best_val": min(best, score),
-                    "config": asdict(cfg),
-                    "metrics": metrics,
-                    "parameters": count_parameters(model),
-                }
-                checkpoint.save(state, out / LAST)
-                if score < best:
-                    best = score
-                    checkpoint.save(state, out / BEST)
-            if rank == 0:
-                _log(out / LOG, row)
-            if writer is not None and rank == 0:
-                for key, value in row.items():
-                    if key not in ("step", "epoch"):
-                        writer.add_scalar(key, value, step)
-        bar.close()
-        if writer is not None:
-            writer.close()
-        metrics["images_per_s"] = images / max(time.perf_counter() - started - validating, 1e-9)
-        return metrics
-
-
-def _tensorboard(out: Path):
-    try:
-        from torch.utils.tensorboard import SummaryWriter  # noqa: PLC0415 - optional extra
-    except ImportError:
-        return None
-    return SummaryWriter(str(out / "tb"))
-
-
-def _log(path: Path, row: dict[str, Any]) -> None:
-    fields = ["step", "epoch", "loss", "lr"] + [
-        f"val{lv}_{m}" for lv in range(5) for m in ("mse", "psnr", "ssim")
-    ]
-    _log_row(path, row, fields)
-
-
-def _log_row(path: Path, row: dict[str, Any], fields: list[str]) -> None:
-    """Append one row to a CSV log (header first when the file is new)."""
-    new = not path.exists()
-    if not new:  # a log begun by an older version keeps its own columns
-        with path.open(newline="", encoding="utf-8") as f:
-            fields = next(csv.reader(f), None) or fields
-    with path.open("a", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-        if new:
-            w.writeheader()
-        w.writerow(row)
+        trainer = _Restorer(cfg, net, model, optimizer, scaler, amp_dtype, device)
+        return fit(trainer, plan, step_batches(data, sampler, cfg.workers))  # this rank's shard of each batch
 
 
 LOSS_NAMES = {"mse": "MSE", "ssim": "SSIM", "ssim-mse": "SSIM-MSE"}

@@ -12,9 +12,8 @@ import torch
 from driveguard import checkpoint
 from driveguard.cli import main
 from driveguard.data import RestorationFrames
+from driveguard.loop import LAST, LOG
 from driveguard.train import (
-    LAST,
-    LOG,
     StepSampler,
     TrainConfig,
     config_from_checkpoint,
