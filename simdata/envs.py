@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from simdata import classes
+from simdata import classes, seeds
 from simdata.camera import Camera, parse_size
 from simdata.render.weather import PRESETS, lighting, preset
 from simdata.town import highway
@@ -225,7 +225,7 @@ class TownEnv(gym.Env):
 
             world, atlas, _ = self._world
             self._renderer = Renderer(world, atlas, self.camera)
-        seed = self._seed * 100003 + self._steps
+        seed = seeds.frame_seed(self._seed, self._steps)
         self._frame = _ego_view(self._renderer, self.camera, snap, self.light, seed, self._frame)
         return _observation(self._frame, self.camera)
 
@@ -298,7 +298,7 @@ class Camera3D(gym.Wrapper):
     def _observe(self) -> dict[str, np.ndarray]:
         u = self.env.unwrapped
         snap = highway.snapshot(self.env, self._ids, float(getattr(u, "time", 0.0)))
-        seed = self._seed * 100003 + self._steps
+        seed = seeds.frame_seed(self._seed, self._steps)
         self._frame = _ego_view(self._renderer, self.camera, snap, self.light, seed, self._frame)
         return _observation(self._frame, self.camera)
 

@@ -89,7 +89,9 @@ def field_default(config_class: type, name: str) -> Any:
     raise AttributeError(f"{config_class.__name__} has no field {name!r}")
 
 
-def config_flags(parser: argparse.ArgumentParser, config_class: type, flags: dict[str, dict[str, Any]]) -> None:
+def config_flags(
+    parser: argparse.ArgumentParser, config_class: type, flags: dict[str, dict[str, Any]]
+) -> None:
     """One `--name` flag (underscores as dashes) per field of `config_class` named in `flags`,
     whose values are argparse's other keywords (help, type, metavar, choices). The default is
     the field's own; a field without one makes a required flag."""

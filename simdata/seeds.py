@@ -45,6 +45,11 @@ def episode_seed(dataset_seed: int, town_index: int, episode_index: int) -> int:
     return int(dataset_seed * 100_000 + town_index * 1_000 + episode_index)
 
 
+def town_weathers(dataset_seed: int, town_index: int) -> np.random.Generator:
+    """The generator of the weathers of the episodes of the `town_index`-th town of a dataset."""
+    return np.random.default_rng([dataset_seed, town_index])
+
+
 def frame_seed(episode_seed: int, index: int) -> int:
     """The seed of frame `index` of an episode (or step `index` of an environment)."""
     return episode_seed * 100003 + index

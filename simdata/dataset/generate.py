@@ -21,9 +21,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from simdata import __version__, classes
+from simdata import __version__, classes, seeds
 from simdata.dataset import (
     EPISODE_JSON,
     EPISODES_DIR,
@@ -121,11 +119,11 @@ def plan_episodes(config: GenerateConfig, towns: list[str]) -> list[EpisodePlan]
         return math.floor((g + 1) * share + 0.5) > math.floor(g * share + 0.5)
 
     for t, town in enumerate(towns):
-        rng = np.random.default_rng([config.seed, t])
+        rng = seeds.town_weathers(config.seed, t)
         for e in range(n):
             time_of_day = TIMES[(e + t) % len(TIMES)]
             weather = str(rng.choice(WEATHERS))
-            seed = int(config.seed * 100_000 + t * 1_000 + e)
+            seed = seeds.episode_seed(config.seed, t, e)
             if dynamic(t * n + e):
                 kind, start = "dynamic", f"{weather}{time_of_day}"
             else:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from simdata import __version__
+from simdata import __version__, seeds
 from simdata.camera import Camera
 from simdata.dataset import EpisodeWriter
 from simdata.render.antialias import ANTIALIAS_MODES
@@ -190,7 +190,7 @@ def record_episode(
                 ):
                     break
                 sim.drive(dt)
-            if np.random.default_rng([config.seed, 7]).random() < TURN_SHARE:
+            if seeds.stream(config.seed, seeds.EGO_TURN).random() < TURN_SHARE:
                 sim.route_ego_through_turn()
         next_light = getattr(sim, "ego_next_light", lambda: None)
         t0 = sim.time_s
@@ -203,7 +203,7 @@ def record_episode(
             light = lighting(params)
             e = snap.ego
             pose = camera.pose(e.center[0], e.center[1], e.yaw_rad)
-            frame = renderer.render(snap, pose, light, seed=config.seed * 100003 + index)
+            frame = renderer.render(snap, pose, light, seed=seeds.frame_seed(config.seed, index))
             meta = {
                 "sim_time_s": round(snap.time_s, 4),
                 "ego": {

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from simdata import __version__
+from simdata import __version__, seeds
 from simdata.folders import move_into_place, staging_dir
 from simdata.town import highway, sumo
 from simdata.town.info import TOWN_JSON, TownInfo, read_town
@@ -323,7 +323,7 @@ def build_demand(spec: TownSpec, folder: Path) -> list[str]:
                 [
                     *common,
                     "--seed",
-                    str(spec.seed + 101 * (k + 1)),
+                    str(seeds.vehicle_routes(spec.seed, k)),
                     "--insertion-rate",
                     f"{rate}",
                     "--prefix",
@@ -346,7 +346,7 @@ def build_demand(spec: TownSpec, folder: Path) -> list[str]:
             [
                 *common,
                 "--seed",
-                str(spec.seed + 997),
+                str(seeds.town_stream(spec.seed, seeds.PEDESTRIAN_ROUTES)),
                 "--pedestrians",
                 "--insertion-rate",
                 f"{demand.pedestrians_per_hour}",

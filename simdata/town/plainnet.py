@@ -13,10 +13,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from simdata import seeds
 from simdata.town.network import PARKING_CLASS
 from simdata.town.recipe import NetworkRecipe, PlainLayout
-
-PARKING_STREAM = 29  # the seed stream of which street sides get a parking lane
 
 
 @dataclass(frozen=True)
@@ -176,7 +175,7 @@ def write_plain(network: NetworkRecipe, seed: int, nodes_file: Path, edges_file:
     nodes_file.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
     # parking lanes drawn apart from the streets, so a recipe's parking leaves its streets as they were
-    parking = np.random.default_rng([seed, PARKING_STREAM])
+    parking = seeds.stream(seed, seeds.PARKING_SIDES)
     lines = ["<?xml version='1.0' encoding='UTF-8'?>", "<edges>"]
     for s in streets:
         ends = []

@@ -22,6 +22,7 @@ from types import TracebackType
 import numpy as np
 from shapely.geometry import LineString
 
+from simdata import seeds
 from simdata.snapshot import PersonState, Snapshot, VehicleState, yaw_from_sumo_angle
 from simdata.town.build import NET_FILE, SUMOCFG_FILE, VTYPES
 from simdata.town.info import read_town
@@ -71,7 +72,7 @@ def parked_vehicles(
     """Cars and vans along the network's parking lanes, bumper to bumper with seeded gaps, in
     `share` of the spaces and clear of the tree pits `trees` (parking_tree_spots); each faces
     its lane's direction of travel, as the law asks."""
-    rng = np.random.default_rng([seed, 31])
+    rng = seeds.stream(seed, seeds.PARKED_CARS)
     trees = trees or {}
     out = []
     for lane in sorted(network.parking_lanes(), key=lambda ln: ln.id):

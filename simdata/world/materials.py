@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from simdata import seeds
 from simdata.town.recipe import Recipe
 from simdata.world import textures
 from simdata.world.geometry import ATLAS_GRID
@@ -142,7 +143,7 @@ def _sign_face(kind: str, size: int = CELL_PX) -> np.ndarray:
 
 def build_materials(recipe: Recipe, seed: int = 0) -> dict[str, MaterialSpec]:
     """Every material of a town's world and its actors, textures drawn for this town."""
-    rng = np.random.default_rng(seed + 5)
+    rng = np.random.default_rng(seeds.town_stream(seed, seeds.MATERIALS))
     px = CELL_PX
     kinds = recipe.roadside.facade_kinds
     facades, windows = [], []

@@ -15,6 +15,7 @@ from shapely.geometry.polygon import orient
 from shapely.ops import substring, unary_union
 from shapely.prepared import prep
 
+from simdata import seeds
 from simdata.town.highway import SCENE_MARGIN_M, RoadLane
 from simdata.town.recipe import Recipe
 from simdata.world.geometry import add_box, polygons
@@ -96,7 +97,7 @@ def _outer_points(lane: RoadLane, offset_m: float, spacing_m: float, start_m: fl
 
 def build_highway_world(lanes: list[RoadLane], recipe: Recipe, seed: int = 0) -> World:
     """The whole static world of a highway-env scene."""
-    rng = np.random.default_rng(seed + 23)
+    rng = np.random.default_rng(seeds.town_stream(seed, seeds.MOTORWAY))
     rs = recipe.roadside
     parts = Parts()
     lanes_area = unary_union([Polygon(np.vstack([lane.left, lane.right[::-1]])).buffer(0) for lane in lanes])

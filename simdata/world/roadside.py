@@ -15,6 +15,7 @@ from shapely.geometry.polygon import orient
 from shapely.prepared import prep
 from shapely.strtree import STRtree
 
+from simdata import seeds
 from simdata.town.network import Network
 from simdata.town.recipe import Recipe
 from simdata.town.traffic import parking_tree_spots
@@ -354,7 +355,7 @@ def _speed_signs(parts: Parts, network: Network, recipe: Recipe, rng: np.random.
 
 def build_roadside(parts: Parts, network: Network, ground: Ground, recipe: Recipe, seed: int) -> Furniture:
     """Everything along the roads; geometry goes into `parts`, light sources are returned."""
-    rng = np.random.default_rng(seed + 17)
+    rng = np.random.default_rng(seeds.town_stream(seed, seeds.ROADSIDE))
     rs = recipe.roadside
     buildings: list[Polygon] = []
     open_lots: list[Polygon] = []
