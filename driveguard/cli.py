@@ -3,21 +3,29 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from driveguard.config import DetectConfig, SegConfig, TrainConfig
 from simdata import __version__
-from simdata.cli import positive_int, size_arg, with_defaults_shown
+from simdata.flags import (
+    config_flags,
+    config_from_args,
+    non_negative_int,
+    positive_int,
+    size_arg,
+    with_defaults_shown,
+)
 
-
-def config_from_args(config_class, args: argparse.Namespace):
-    """A run's config dataclass from the parsed flags of the same names (the others keep
-    their defaults), so a field gains a flag by adding the flag alone."""
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(config_class) if hasattr(args, f.name)}
-    return config_class(**given)
+# flags that several commands share (their defaults come from each command's config)
+DATA = dict(metavar="DIR", help="a dataset made by `simdata generate`")
+OUT = dict(metavar="RUN_DIR", help="folder for checkpoints and the log")
+MAX_STEPS = dict(type=int, metavar="N", help="stop after N steps (0: all epochs)")
+CROP = dict(type=size_arg, metavar="WxH", help="training crop size")
+WARMUP = dict(type=float, help="share of the steps warming up")
+DEVICE = dict(help="auto (CUDA when present), cpu or cuda")
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -61,6 +69,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         args.seg,
         args.out,
         frames=args.frames,
+        seed=args.seed,
         device=args.device,
         attacks=args.attacks,
         cross_profile=args.cross_profile,
@@ -163,61 +172,61 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"driveguard {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("train", help="train AE, SCAE or STAE on a simdata dataset")
-    p.add_argument("--data", required=True, metavar="DIR", help="a dataset made by `simdata generate`")
-    p.add_argument("--out", required=True, metavar="RUN_DIR", help="folder for checkpoints and the log")
-    p.add_argument("--model", default="stae", help="ae, scae or stae (default stae)")
-    p.add_argument("--loss", default="ssim-mse", help="mse, ssim or ssim-mse (default ssim-mse)")
-    p.add_argument("--epochs", type=positive_int, default=24, help="default 24; the paper trained 200")
-    p.add_argument("--max-steps", type=int, default=0, metavar="N", help="stop after N steps (0: all epochs)")
-    p.add_argument("--batch-size", type=positive_int, default=8, help="samples per step")
-    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH", help="training crop size")
-    p.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the schedule's)")
-    p.add_argument(
-        "--schedule",
-        default="cosine",
-        help="cosine: warm-up then cosine, peak 4e-3 (default); paper: constant 1e-4",
-    )
-    p.add_argument("--warmup", type=float, default=0.05, help="share of steps warming up (default 0.05)")
-    p.add_argument("--attacks", default="paper", help="attack profile: paper (default) or strong")
-    p.add_argument("--seed", type=int, default=0, help="seed of weights, crops and attacks")
-    p.add_argument("--val-frames", type=positive_int, default=24, metavar="N", help="val frames per level")
-    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="processes making samples ahead of the step (0: none; default: the cores beyond 2, up to 4)",
-    )
-    p.add_argument(
-        "--precision",
-        default="auto",
-        help="auto (bf16 where the CPU has it natively, fp16 on CUDA), fp32, bf16",
-    )
-    p.add_argument(
-        "--cityscapes", metavar="DIR", help="also train on a Cityscapes folder (leftImg8bit[_sequence])"
+    config_flags(
+        p,
+        TrainConfig,
+        {
+            "data": DATA,
+            "out": OUT,
+            "model": dict(help="ae, scae or stae"),
+            "loss": dict(help="mse, ssim or ssim-mse"),
+            "epochs": dict(type=positive_int, help="passes over the train frames; the paper trained 200"),
+            "max_steps": MAX_STEPS,
+            "batch_size": dict(type=positive_int, help="samples per step"),
+            "crop": CROP,
+            "lr": dict(type=float, help="peak learning rate (default: cosine 4e-3, paper 1e-4)"),
+            "schedule": dict(help="cosine: warm-up then cosine; paper: the paper's constant rate"),
+            "warmup": WARMUP,
+            "attacks": dict(help="attack profile"),
+            "seed": dict(type=non_negative_int, help="seed of weights, crops and attacks"),
+            "val_frames": dict(type=positive_int, metavar="N", help="val frames per level"),
+            "device": DEVICE,
+            "workers": dict(
+                type=non_negative_int,
+                help="processes making samples ahead of the step (0: none; default: cores beyond 2, up to 4)",
+            ),
+            "precision": dict(help="auto (bf16 where the CPU has it natively, fp16 on CUDA), fp32, bf16"),
+            "cityscapes": dict(
+                metavar="DIR", help="also train on this Cityscapes folder (leftImg8bit[_sequence])"
+            ),
+        },
     )
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
     p = sub.add_parser("train-seg", help="train the segmentation model on clean train frames")
-    p.add_argument("--data", required=True, metavar="DIR", help="a dataset made by `simdata generate`")
-    p.add_argument("--out", required=True, metavar="RUN_DIR", help="folder for checkpoints and the log")
-    p.add_argument("--epochs", type=positive_int, default=12, help="passes over the train frames")
-    p.add_argument("--max-steps", type=int, default=0, metavar="N", help="stop after N steps (0: all epochs)")
-    p.add_argument("--batch-size", type=positive_int, default=8, help="crops per step")
-    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH", help="training crop size")
-    p.add_argument("--lr", type=float, default=3e-3, help="peak of the warm-up + cosine schedule")
-    p.add_argument(
-        "--balance", type=float, default=0.5, help="class weights (pixel share)^-BALANCE; 0: unweighted"
+    config_flags(
+        p,
+        SegConfig,
+        {
+            "data": DATA,
+            "out": OUT,
+            "epochs": dict(type=positive_int, help="passes over the train frames"),
+            "max_steps": MAX_STEPS,
+            "batch_size": dict(type=positive_int, help="crops per step"),
+            "crop": CROP,
+            "lr": dict(type=float, help="peak of the warm-up + cosine schedule"),
+            "warmup": WARMUP,
+            "balance": dict(type=float, help="class weights (pixel share)^-BALANCE; 0: unweighted"),
+            "quality": dict(
+                type=float,
+                help="probability of a blur and of a contrast change per training crop (0: none)",
+            ),
+            "seed": dict(type=non_negative_int, help="seed of weights and crops"),
+            "val_frames": dict(type=positive_int, metavar="N", help="val frames"),
+            "device": DEVICE,
+        },
     )
-    p.add_argument(
-        "--quality",
-        type=float,
-        default=0.5,
-        help="probability of a blur and of a contrast change on each training crop (0: none)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="seed of weights and crops")
-    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_seg)
@@ -231,7 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="RESULTS_DIR",
         help="folder for table.md, results.json, .csv and grid.png",
     )
-    p.add_argument("--frames", type=positive_int, default=40, help="test frames per level (default 40)")
+    p.add_argument("--frames", type=positive_int, default=40, help="test frames per level")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the attacks")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     p.add_argument(
         "--attacks",
@@ -248,14 +258,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_eval)
     p = sub.add_parser("train-detect", help="train the attack detector: P(attacked) and a level per frame")
-    p.add_argument("--data", required=True, metavar="DIR", help="a dataset made by `simdata generate`")
-    p.add_argument("--out", required=True, metavar="RUN_DIR", help="folder for checkpoints and the log")
-    p.add_argument("--steps", type=positive_int, default=3000, help="training steps")
-    p.add_argument("--batch-size", type=positive_int, default=16, help="crops per step")
-    p.add_argument("--crop", type=size_arg, default=(256, 128), metavar="WxH", help="training crop size")
-    p.add_argument("--attacks", default="paper", help="attack profile to detect: paper or strong")
-    p.add_argument("--seed", type=int, default=0, help="seed of weights, crops and attacks")
-    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    config_flags(
+        p,
+        DetectConfig,
+        {
+            "data": DATA,
+            "out": OUT,
+            "steps": dict(type=positive_int, help="training steps"),
+            "batch_size": dict(type=positive_int, help="crops per step"),
+            "crop": CROP,
+            "lr": dict(type=float, help="peak of the warm-up + cosine schedule"),
+            "warmup": WARMUP,
+            "attacks": dict(help="attack profile to detect"),
+            "seed": dict(type=non_negative_int, help="seed of weights, crops and attacks"),
+            "val_frames": dict(type=positive_int, metavar="N", help="val frames per level"),
+            "device": DEVICE,
+        },
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_detect)
     p = sub.add_parser(

@@ -15,7 +15,7 @@ gated row: a restorer applied only to the frames the detector flags.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +25,9 @@ from torch import nn
 from torch.nn import functional as F
 
 from driveguard import checkpoint
+from driveguard.config import DetectConfig
 from driveguard.data import RestorationFrames
-from driveguard.degrade import ARTIFACTS, DEFAULT_PROFILE, LEVELS, NOISES, Attack, get_profile, sample_attack
+from driveguard.degrade import ARTIFACTS, LEVELS, NOISES, Attack, get_profile, sample_attack
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 
 THRESHOLD = 0.5  # P(attacked) above which a frame counts as attacked
@@ -79,29 +80,6 @@ def auroc(clean: np.ndarray, attacked: np.ndarray) -> float:
     n_clean, n_attacked = len(clean), len(attacked)
     u = ranks[n_clean:].sum() - n_attacked * (n_attacked + 1) / 2.0
     return float(u / (n_clean * n_attacked))
-
-
-@dataclass(frozen=True)
-class DetectConfig:
-    """A detector training run. Saved in every checkpoint."""
-
-    data: str
-    out: str
-    steps: int = 3000
-    batch_size: int = 16
-    crop: tuple[int, int] = (256, 128)
-    lr: float = 3e-3
-    warmup: float = 0.05
-    attacks: str = DEFAULT_PROFILE
-    seed: int = 0
-    val_frames: int = 48
-    device: str = "auto"
-
-    def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "val_frames"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        get_profile(self.attacks)
 
 
 def _validate(model: Detector, cfg: DetectConfig, device: torch.device) -> dict[str, float]:

@@ -14,7 +14,7 @@ any softening of a frame (a restorer's, a filter's) as a change of class.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,7 @@ from torch.utils.data import Dataset as TorchDataset
 
 from driveguard import checkpoint
 from driveguard.checkpoint import LAST
+from driveguard.config import SegConfig
 from driveguard.data import FrameCache, check_crop, load_split
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 from driveguard.metrics import IGNORE, Confusion
@@ -163,35 +164,6 @@ def vary_quality(rgb: np.ndarray, rng: np.random.Generator, p: float) -> np.ndar
         mean = out.reshape(-1, 3).mean(axis=0)
         out = np.clip((out - mean) * contrast + mean + shift, 0, 255).astype(np.uint8)
     return out
-
-
-@dataclass(frozen=True)
-class SegConfig:
-    """A segmentation training run. Saved in every checkpoint."""
-
-    data: str
-    out: str
-    epochs: int = 12
-    max_steps: int = 0
-    batch_size: int = 8
-    crop: tuple[int, int] = (256, 128)
-    # peak of a warm-up + cosine schedule (driveguard.train.cosine_lr)
-    lr: float = 3e-3
-    warmup: float = 0.05
-    # class weights: (class pixel share)^-balance; 0 weighs every pixel alike
-    balance: float = 0.5
-    # probability of each of vary_quality's changes on a training crop; 0: none
-    quality: float = 0.5
-    seed: int = 0
-    val_frames: int = 48
-    device: str = "auto"
-
-    def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "val_frames"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not 0.0 <= self.quality <= 1.0:
-            raise ValueError(f"quality is a probability, in [0, 1], got {self.quality}")
 
 
 def class_weights(data: SegFrames, power: float) -> torch.Tensor:

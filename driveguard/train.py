@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -22,73 +22,12 @@ import torch
 
 from driveguard import checkpoint
 from driveguard.checkpoint import LAST
+from driveguard.config import TrainConfig
 from driveguard.data import CityscapesFrames, Joined, RestorationFrames
-from driveguard.degrade import DEFAULT_PROFILE, get_profile
+from driveguard.degrade import DEFAULT_PROFILE
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 from driveguard.losses import get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
-
-SCHEDULES = {"cosine": 4e-3, "paper": 1e-4}  # name -> default peak learning rate
-PRECISIONS = ("auto", "fp32", "bf16")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """A training run. Saved in every checkpoint."""
-
-    data: str
-    out: str
-    model: str = "stae"
-    loss: str = "ssim-mse"
-    epochs: int = 24
-    # stop after this many steps in all (0: run every epoch); for quick runs and tests
-    max_steps: int = 0
-    batch_size: int = 8
-    # training crops (W, H); sides divisible by 16
-    crop: tuple[int, int] = (256, 128)
-    # peak learning rate; None: the schedule's own (cosine 4e-3, paper 1e-4)
-    lr: float | None = None
-    # cosine: linear warm-up over `warmup` of the steps, then a cosine to 1% of the peak;
-    # paper: the paper's constant learning rate
-    schedule: str = "cosine"
-    warmup: float = 0.05
-    # the attack profile (driveguard.degrade.PROFILES): paper or strong
-    attacks: str = DEFAULT_PROFILE
-    seed: int = 0
-    # validation frames per level (evenly spaced over the val split)
-    val_frames: int = 24
-    device: str = "auto"
-    # processes making samples ahead of the step (0: in the training process); None: the
-    # cores beyond two, up to 4 (on 2 cores a worker only competes with the step for them)
-    workers: int | None = None
-    # auto: fp16 autocast on CUDA, bf16 on CPUs with native bf16 (AMX, AVX512-BF16), else fp32
-    precision: str = "auto"
-    # a Cityscapes folder to join with the towns for training (the paper's CARLA + Cityscapes)
-    cityscapes: str | None = None
-
-    def __post_init__(self) -> None:
-        if self.model not in MODELS:
-            raise ValueError(f"unknown model {self.model!r}; valid: {', '.join(MODELS)}")
-        get_loss(self.loss)
-        get_profile(self.attacks)
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"unknown schedule {self.schedule!r}; valid: {', '.join(SCHEDULES)}")
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
-        for name in ("epochs", "batch_size", "val_frames"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.workers is None:
-            object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))
-        for name in ("max_steps", "workers"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.lr is None:
-            object.__setattr__(self, "lr", SCHEDULES[self.schedule])
-        if not self.lr > 0:
-            raise ValueError(f"lr must be positive, got {self.lr}")
-        if not 0.0 <= self.warmup < 1.0:
-            raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
 
 
 def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:

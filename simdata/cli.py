@@ -13,6 +13,17 @@ from pathlib import Path
 from tqdm import tqdm
 
 from simdata import __version__
+from simdata.dataset.config import GenerateConfig, RecordConfig
+from simdata.flags import (
+    config_flags,
+    config_from_args,
+    field_default,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    size_arg,
+    with_defaults_shown,
+)
 from simdata.render.antialias import ANTIALIAS_MODES
 from simdata.town.recipe import styles
 from simdata.town.sumo import SumoError
@@ -20,50 +31,9 @@ from simdata.town.sumo import SumoError
 log = logging.getLogger("simdata")
 
 
-class HelpFormatter(argparse.HelpFormatter):
-    """argparse's formatter, with each flag's default after its help unless the help states it."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        default = action.default
-        if not action.option_strings or default is None or default is False or default == []:
-            return text
-        if default is argparse.SUPPRESS or "default" in text:
-            return text
-        if isinstance(default, tuple):
-            default = "x".join(map(str, default))  # a WxH size
-        return f"{text} (default: {str(default).replace('%', '%%')})"
-
-
-def with_defaults_shown(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """`parser` and each of its sub-commands formatted by HelpFormatter."""
-    parser.formatter_class = HelpFormatter
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for sub in action.choices.values():
-                with_defaults_shown(sub)
-    return parser
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1, with an error that names the value."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+def _size(config_class) -> tuple[int, int]:
+    """A config's (width, height) defaults, for its --size flag."""
+    return field_default(config_class, "width"), field_default(config_class, "height")
 
 
 def _cmd_styles(args: argparse.Namespace) -> int:
@@ -124,40 +94,11 @@ def _cmd_towns(args: argparse.Namespace) -> int:
     return 0
 
 
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {value:g}")
-    return value
-
-
-def size_arg(text: str) -> tuple[int, int]:
-    from simdata.camera import parse_size
-
-    try:
-        return parse_size(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-
-
 def _cmd_record(args: argparse.Namespace) -> int:
-    from simdata.dataset.record import RecordConfig, record_episode
+    from simdata.dataset.record import record_episode
     from simdata.world.kinds import load_world
 
-    config = RecordConfig(
-        frames=args.frames,
-        fps=args.fps,
-        width=args.size[0],
-        height=args.size[1],
-        fov_deg=args.fov_deg,
-        weather=args.weather,
-        seed=args.seed,
-        warmup_s=args.warmup_s,
-        antialias=args.antialias,
-    )
+    config = config_from_args(RecordConfig, args, width=args.size[0], height=args.size[1])
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise FileExistsError(
@@ -173,19 +114,10 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from simdata.dataset.generate import GenerateConfig, generate
+    from simdata.dataset.generate import generate
 
-    config = GenerateConfig(
-        towns=args.towns,
-        episodes_per_town=args.episodes_per_town,
-        frames_per_episode=args.frames_per_episode,
-        fps=args.fps,
-        width=args.size[0],
-        height=args.size[1],
-        seed=args.seed,
-        dynamic_fraction=args.dynamic_fraction,
-        warmup_s=args.warmup_s,
-        styles=tuple(args.style),
+    config = config_from_args(
+        GenerateConfig, args, width=args.size[0], height=args.size[1], styles=tuple(args.style)
     )
     start = time.perf_counter()
     bars: list[tqdm] = []  # made once the plan is known, so no empty bar shows while towns build
@@ -374,28 +306,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--town", required=True, metavar="TOWN_DIR", help="a folder built by `simdata towns`")
     p.add_argument("--out", required=True, metavar="EPISODE_DIR", help="the episode folder to write")
-    p.add_argument("--frames", type=positive_int, default=200, metavar="N", help="frames (default 200)")
-    p.add_argument("--fps", type=positive_float, default=10.0, help="frames per second (default 10)")
-    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="default 512x256")
-    p.add_argument("--fov-deg", type=positive_float, default=90.0, help="horizontal field of view")
-    p.add_argument(
-        "--weather",
-        default="dynamic",
-        metavar="PRESET|dynamic",
-        help="a preset such as ClearNoon or HardRainNight, or dynamic (default)",
+    config_flags(
+        p,
+        RecordConfig,
+        {
+            "frames": dict(type=positive_int, metavar="N", help="frames"),
+            "fps": dict(type=positive_float, help="frames per second"),
+        },
     )
-    p.add_argument(
-        "--seed", type=non_negative_int, default=0, metavar="S", help="traffic, ego route and weather seed"
-    )
-    p.add_argument(
-        "--warmup-s", type=float, default=120.0, help="traffic seconds before frame 0 (default 120)"
-    )
-    p.add_argument(
-        "--antialias",
-        choices=ANTIALIAS_MODES,
-        default="fxaa",
-        help="anti-aliasing of RGB: fxaa (default), msaa (4x multisampling; twice the colour "
-        "pass on a CPU), none. Labels, depth and instances are exact whichever",
+    p.add_argument("--size", type=size_arg, default=_size(RecordConfig), metavar="WxH", help="frame size")
+    config_flags(
+        p,
+        RecordConfig,
+        {
+            "fov_deg": dict(type=positive_float, help="horizontal field of view"),
+            "weather": dict(
+                metavar="PRESET|dynamic", help="a preset such as ClearNoon or HardRainNight, or dynamic"
+            ),
+            "seed": dict(type=non_negative_int, metavar="S", help="traffic, ego route and weather seed"),
+            "warmup_s": dict(type=float, help="traffic seconds before frame 0"),
+            "antialias": dict(
+                choices=ANTIALIAS_MODES,
+                help="anti-aliasing of RGB: fxaa, msaa (4x multisampling; twice the colour pass on a CPU), "
+                "none. Labels, depth and instances are exact whichever",
+            ),
+        },
     )
     p.add_argument("--overwrite", action="store_true", help="replace an existing episode folder")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -432,37 +367,37 @@ def build_parser() -> argparse.ArgumentParser:
         "Reruns skip complete episodes; the last town is test, the one "
         "before it val, the rest train.",
     )
-    p.add_argument(
-        "--towns",
-        type=positive_int,
-        required=True,
-        metavar="N",
-        help="towns to build; the last is test, the one before it val",
+    config_flags(
+        p,
+        GenerateConfig,
+        {
+            "towns": dict(
+                type=positive_int, metavar="N", help="towns to build; the last is test, the one before it val"
+            )
+        },
     )
     p.add_argument("--out", required=True, metavar="DIR", help="the dataset folder")
-    p.add_argument(
-        "--episodes-per-town",
-        type=positive_int,
-        default=5,
-        metavar="E",
-        help="episodes recorded in each town",
+    config_flags(
+        p,
+        GenerateConfig,
+        {
+            "episodes_per_town": dict(type=positive_int, metavar="E", help="episodes recorded in each town"),
+            "frames_per_episode": dict(type=positive_int, metavar="F", help="frames of each episode"),
+            "fps": dict(type=positive_float, help="frames per second of sim time"),
+        },
     )
-    p.add_argument(
-        "--frames-per-episode", type=positive_int, default=96, metavar="F", help="frames of each episode"
+    p.add_argument("--size", type=size_arg, default=_size(GenerateConfig), metavar="WxH", help="frame size")
+    config_flags(
+        p,
+        GenerateConfig,
+        {
+            "seed": dict(type=non_negative_int, metavar="S", help="base seed of towns and episodes"),
+            "dynamic_fraction": dict(
+                type=float, metavar="P", help="share of episodes with dynamic weather; the rest use presets"
+            ),
+            "warmup_s": dict(type=float, help="traffic seconds before frame 0"),
+        },
     )
-    p.add_argument("--fps", type=positive_float, default=10.0, help="frames per second of sim time")
-    p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="frame size")
-    p.add_argument(
-        "--seed", type=non_negative_int, default=0, metavar="S", help="base seed of towns and episodes"
-    )
-    p.add_argument(
-        "--dynamic-fraction",
-        type=float,
-        default=0.8,
-        metavar="P",
-        help="share of episodes with dynamic weather (default 0.8); the rest use presets",
-    )
-    p.add_argument("--warmup-s", type=float, default=120.0, help="traffic seconds before frame 0")
     p.add_argument(
         "--style",
         action="append",

@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 
 import pytest
 
 from driveguard.cli import build_parser as driveguard_parser
+from driveguard.config import DetectConfig, SegConfig, TrainConfig
 from simdata import __version__
 from simdata.cli import build_parser as simdata_parser
 from simdata.cli import main
+from simdata.dataset.config import GenerateConfig, RecordConfig
 
 
 @pytest.mark.parametrize(
@@ -92,6 +95,36 @@ def test_every_flag_has_a_help_line_that_shows_its_default(name, command):
             shown = "x".join(map(str, default)) if isinstance(default, tuple) else str(default)
             line = " ".join(text.split())  # argparse wraps help text
             assert "default" in action.help or f"(default: {shown})" in line, (name, action.option_strings)
+
+
+# fields with no flag of their own: the frame size is --size; styles is --style (repeatable);
+# the camera mount and the dynamic weather's start are set by `simdata generate` per episode
+FLAGLESS = {"width", "height", "styles", "mount_height_m", "weather_start"}
+
+
+@pytest.mark.parametrize(
+    ("program", "command", "config"),
+    [
+        ("driveguard", "train", TrainConfig),
+        ("driveguard", "train-seg", SegConfig),
+        ("driveguard", "train-detect", DetectConfig),
+        ("simdata", "record", RecordConfig),
+        ("simdata", "generate", GenerateConfig),
+    ],
+)
+def test_every_config_field_has_a_flag_whose_default_is_the_configs(program, command, config):
+    parser = dict(_commands())[f"{program} {command}"]
+    flags = {a.dest: a for a in parser._actions}
+    for field in dataclasses.fields(config):
+        if field.name in FLAGLESS:
+            continue
+        assert field.name in flags, f"{program} {command} has no --{field.name.replace('_', '-')}"
+        if field.default is not dataclasses.MISSING:
+            assert flags[field.name].default == field.default, field.name
+        else:
+            assert flags[field.name].required, field.name
+    if "width" in {f.name for f in dataclasses.fields(config)}:
+        assert flags["size"].default == (config.width, config.height)
 
 
 @pytest.mark.parametrize("program", ["simdata", "driveguard"])

@@ -12,6 +12,7 @@ import numpy as np
 from simdata.camera import Camera
 from simdata.classes import colorize
 from simdata.dataset import write_png
+from simdata.dataset.config import WARMUP_S
 from simdata.dataset.panels import panel
 from simdata.render.weather import PRESETS, lighting, preset
 from simdata.snapshot import PersonState, Snapshot, VehicleState
@@ -27,7 +28,7 @@ def render_gallery(
     *,
     size: tuple[int, int] = (512, 256),
     seed: int = 0,
-    warmup_s: float = 120.0,
+    warmup_s: float = WARMUP_S,
     presets: list[str] | None = None,
 ) -> list[Path]:
     """Render the same traffic snapshot from the same ego pose under each preset; returns the files."""

@@ -34,62 +34,13 @@ from simdata.dataset import (
     is_complete_episode,
     write_info,
 )
-from simdata.dataset.record import RecordConfig
+from simdata.dataset.config import GenerateConfig, RecordConfig
 from simdata.dataset.tasks import init_worker, record_task
 from simdata.town.build import build_towns, plan_towns
-from simdata.town.recipe import get_style
 
 TIMES = ("Noon", "Sunset", "Night")
 WEATHERS = ("Clear", "Cloudy", "Wet", "SoftRain", "HardRain", "Fog")
 BACKENDS = ("local", "ray")
-
-
-@dataclass(frozen=True)
-class GenerateConfig:
-    """What `simdata generate` makes. Saved in info.json; a rerun must ask for the same."""
-
-    towns: int
-    episodes_per_town: int = 5
-    frames_per_episode: int = 96
-    fps: float = 10.0
-    width: int = 512
-    height: int = 256
-    seed: int = 0
-    # share of episodes whose weather changes as they run (the paper's CL data: ~80%)
-    dynamic_fraction: float = 0.8
-    warmup_s: float = 120.0
-    # town styles, cycled over the towns (empty: the five SUMO styles in order); a highway-env
-    # style such as motorway or roundabout adds scenes of that kind
-    styles: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.towns < 1:
-            raise ValueError(f"towns must be >= 1, got {self.towns}")
-        if self.episodes_per_town < 1:
-            raise ValueError(f"episodes_per_town must be >= 1, got {self.episodes_per_town}")
-        if self.frames_per_episode < 1:
-            raise ValueError(f"frames_per_episode must be >= 1, got {self.frames_per_episode}")
-        if not 0.0 <= self.dynamic_fraction <= 1.0:
-            raise ValueError(f"dynamic_fraction must be in [0, 1], got {self.dynamic_fraction}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        for style in self.styles:
-            get_style(style)  # an unknown style names the valid ones
-        RecordConfig(
-            frames=self.frames_per_episode,
-            fps=self.fps,
-            width=self.width,
-            height=self.height,
-            warmup_s=self.warmup_s,
-        )  # validates the rest
-
-    def to_dict(self) -> dict[str, Any]:
-        out = asdict(self)
-        if self.styles:
-            out["styles"] = list(self.styles)
-        else:
-            del out["styles"]  # the default, left out so older datasets still match
-        return out
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -17,67 +17,9 @@ import numpy as np
 from simdata import __version__, seeds
 from simdata.camera import Camera
 from simdata.dataset import EpisodeWriter
-from simdata.render.antialias import ANTIALIAS_MODES
-from simdata.render.weather import PRESETS, DynamicWeather, WeatherParameters, lighting, preset
+from simdata.dataset.config import RecordConfig
+from simdata.render.weather import lighting
 from simdata.world.kinds import kind_of, load_world, open_traffic
-
-
-@dataclass(frozen=True)
-class RecordConfig:
-    """What `simdata record` makes."""
-
-    frames: int = 200
-    fps: float = 10.0
-    width: int = 512
-    height: int = 256
-    fov_deg: float = 90.0
-    mount_height_m: float = 1.5
-    # a preset name (ClearNoon, ...) or "dynamic"
-    weather: str = "dynamic"
-    # for dynamic weather: the preset it starts from (None: a phase drawn from the seed)
-    weather_start: str | None = None
-    seed: int = 0
-    # traffic runs this long before the first frame, so the streets are busy
-    warmup_s: float = 120.0
-    # how the colour pass is anti-aliased: fxaa | msaa | none (simdata.render.renderer); labels,
-    # depth and instances are exact whichever
-    antialias: str = "fxaa"
-
-    def __post_init__(self) -> None:
-        if self.frames < 1:
-            raise ValueError(f"frames must be >= 1, got {self.frames}")
-        if not self.fps > 0:
-            raise ValueError(f"fps must be positive, got {self.fps}")
-        if self.fps > 100:
-            raise ValueError(f"fps must be at most 100 (SUMO steps of 10 ms), got {self.fps}")
-        if self.weather != "dynamic" and self.weather not in PRESETS:
-            raise ValueError(
-                f"unknown weather {self.weather!r}; use 'dynamic' or a preset: {', '.join(PRESETS)}"
-            )
-        if self.weather_start is not None and self.weather_start not in PRESETS:
-            raise ValueError(
-                f"unknown weather_start {self.weather_start!r}; use a preset: {', '.join(PRESETS)}"
-            )
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        if self.warmup_s < 0:
-            raise ValueError(f"warmup_s must be >= 0, got {self.warmup_s}")
-        if self.antialias not in ANTIALIAS_MODES:
-            raise ValueError(f"antialias must be one of {', '.join(ANTIALIAS_MODES)}, got {self.antialias!r}")
-
-    def camera(self) -> Camera:
-        return Camera(self.width, self.height, fov_deg=self.fov_deg, mount_height_m=self.mount_height_m)
-
-    def dynamic(self) -> DynamicWeather:
-        start = preset(self.weather_start) if self.weather_start else None
-        return DynamicWeather(seed=self.seed, start=start)
-
-    def weather_at(self) -> Callable[[float], WeatherParameters]:
-        if self.weather == "dynamic":
-            return self.dynamic().at
-        fixed = preset(self.weather)
-        return lambda _t: fixed
-
 
 EGO_START_SPEED_MPS, EGO_WAIT_S = 3.0, 40.0
 TURN_SHARE = 0.6

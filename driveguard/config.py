@@ -1,0 +1,128 @@
+"""The configs of driveguard's three training runs (restorer, segmentation model, attack
+detector): what each run is, saved in its checkpoints, and the source of its command-line
+flags and their defaults. No torch here, so `driveguard --help` and the ONNX path load none.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from driveguard.degrade import DEFAULT_PROFILE, get_profile
+
+MODEL_NAMES = ("ae", "scae", "stae")  # driveguard.models.MODELS
+LOSS_NAMES = ("mse", "ssim", "ssim-mse")  # driveguard.losses.LOSSES
+SCHEDULES = {"cosine": 4e-3, "paper": 1e-4}  # name -> default peak learning rate
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training run. Saved in every checkpoint."""
+
+    data: str
+    out: str
+    model: str = "stae"
+    loss: str = "ssim-mse"
+    epochs: int = 24
+    # stop after this many steps in all (0: run every epoch); for quick runs and tests
+    max_steps: int = 0
+    batch_size: int = 8
+    # training crops (W, H); sides divisible by 16
+    crop: tuple[int, int] = (256, 128)
+    # peak learning rate; None: the schedule's own (cosine 4e-3, paper 1e-4)
+    lr: float | None = None
+    # cosine: linear warm-up over `warmup` of the steps, then a cosine to 1% of the peak;
+    # paper: the paper's constant learning rate
+    schedule: str = "cosine"
+    warmup: float = 0.05
+    # the attack profile (driveguard.degrade.PROFILES): paper or strong
+    attacks: str = DEFAULT_PROFILE
+    seed: int = 0
+    # validation frames per level (evenly spaced over the val split)
+    val_frames: int = 24
+    device: str = "auto"
+    # processes making samples ahead of the step (0: in the training process); None: the
+    # cores beyond two, up to 4 (on 2 cores a worker only competes with the step for them)
+    workers: int | None = None
+    # auto: fp16 autocast on CUDA, bf16 on CPUs with native bf16 (AMX, AVX512-BF16), else fp32
+    precision: str = "auto"
+    # a Cityscapes folder to join with the towns for training (the paper's CARLA + Cityscapes)
+    cityscapes: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.model not in MODEL_NAMES:
+            raise ValueError(f"unknown model {self.model!r}; valid: {', '.join(MODEL_NAMES)}")
+        if self.loss not in LOSS_NAMES:
+            raise ValueError(f"unknown loss {self.loss!r}; valid: {', '.join(LOSS_NAMES)}")
+        get_profile(self.attacks)
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"unknown schedule {self.schedule!r}; valid: {', '.join(SCHEDULES)}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
+        for name in ("epochs", "batch_size", "val_frames"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.workers is None:
+            object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))
+        for name in ("max_steps", "workers"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.lr is None:
+            object.__setattr__(self, "lr", SCHEDULES[self.schedule])
+        if not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+        if not 0.0 <= self.warmup < 1.0:
+            raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
+
+
+@dataclass(frozen=True)
+class SegConfig:
+    """A segmentation training run. Saved in every checkpoint."""
+
+    data: str
+    out: str
+    epochs: int = 12
+    max_steps: int = 0
+    batch_size: int = 8
+    crop: tuple[int, int] = (256, 128)
+    # peak of a warm-up + cosine schedule (driveguard.train.cosine_lr)
+    lr: float = 3e-3
+    warmup: float = 0.05
+    # class weights: (class pixel share)^-balance; 0 weighs every pixel alike
+    balance: float = 0.5
+    # probability of each of vary_quality's changes on a training crop; 0: none
+    quality: float = 0.5
+    seed: int = 0
+    val_frames: int = 48
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "val_frames"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.quality <= 1.0:
+            raise ValueError(f"quality is a probability, in [0, 1], got {self.quality}")
+
+
+@dataclass(frozen=True)
+class DetectConfig:
+    """A detector training run. Saved in every checkpoint."""
+
+    data: str
+    out: str
+    steps: int = 3000
+    batch_size: int = 16
+    crop: tuple[int, int] = (256, 128)
+    lr: float = 3e-3
+    warmup: float = 0.05
+    attacks: str = DEFAULT_PROFILE
+    seed: int = 0
+    val_frames: int = 48
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "val_frames"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        get_profile(self.attacks)
