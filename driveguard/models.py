@@ -24,11 +24,13 @@ CHANNELS = (24, 48, 96, 192)
 
 
 class SeparableConv(nn.Module):
-    """Depthwise 3x3 (with stride), pointwise 1x1, BatchNorm, ReLU."""
+    """Depthwise 3x3 (with stride and dilation), pointwise 1x1, BatchNorm, ReLU."""
 
-    def __init__(self, in_chs: int, out_chs: int, stride: int = 1) -> None:
+    def __init__(self, in_chs: int, out_chs: int, stride: int = 1, dilation: int = 1) -> None:
         super().__init__()
-        self.depthwise = nn.Conv2d(in_chs, in_chs, 3, stride=stride, padding=1, groups=in_chs, bias=False)
+        self.depthwise = nn.Conv2d(
+            in_chs, in_chs, 3, stride=stride, padding=dilation, dilation=dilation, groups=in_chs, bias=False
+        )
         self.pointwise = nn.Conv2d(in_chs, out_chs, 1, bias=False)
         self.norm = nn.BatchNorm2d(out_chs)
 

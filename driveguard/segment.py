@@ -31,22 +31,8 @@ from driveguard.config import SegConfig
 from driveguard.data import FrameCache, check_crop, load_split
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 from driveguard.metrics import IGNORE, Confusion
+from driveguard.models import SeparableConv
 from simdata import classes
-
-
-class SepConv(nn.Module):
-    """Depthwise 3x3 (stride, dilation), pointwise 1x1, BatchNorm, ReLU."""
-
-    def __init__(self, in_chs: int, out_chs: int, stride: int = 1, dilation: int = 1) -> None:
-        super().__init__()
-        self.depthwise = nn.Conv2d(
-            in_chs, in_chs, 3, stride=stride, padding=dilation, dilation=dilation, groups=in_chs, bias=False
-        )
-        self.pointwise = nn.Conv2d(in_chs, out_chs, 1, bias=False)
-        self.norm = nn.BatchNorm2d(out_chs)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.relu(self.norm(self.pointwise(self.depthwise(x))), inplace=True)
 
 
 class ASPP(nn.Module):
@@ -56,7 +42,7 @@ class ASPP(nn.Module):
         super().__init__()
         self.branches = nn.ModuleList(
             [nn.Sequential(nn.Conv2d(in_chs, out_chs, 1, bias=False), nn.BatchNorm2d(out_chs), nn.ReLU(True))]
-            + [SepConv(in_chs, out_chs, dilation=r) for r in rates]
+            + [SeparableConv(in_chs, out_chs, dilation=r) for r in rates]
         )
         self.pool = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Conv2d(in_chs, out_chs, 1), nn.ReLU(True))
         self.project = nn.Sequential(
@@ -84,16 +70,16 @@ class SegNet(nn.Module):
             nn.Conv2d(3, 32, 3, stride=2, padding=1, bias=False),
             nn.BatchNorm2d(32),
             nn.ReLU(True),
-            SepConv(32, 64, stride=2),
+            SeparableConv(32, 64, stride=2),
         )
         self.body = nn.Sequential(
-            SepConv(64, width, stride=2),
-            SepConv(width, width, dilation=2),
-            SepConv(width, width, dilation=4),
+            SeparableConv(64, width, stride=2),
+            SeparableConv(width, width, dilation=2),
+            SeparableConv(width, width, dilation=4),
         )
         self.head = ASPP(width, width)
         self.low = nn.Sequential(nn.Conv2d(64, 32, 1, bias=False), nn.BatchNorm2d(32), nn.ReLU(True))
-        self.fuse = nn.Sequential(SepConv(width + 32, width), SepConv(width, width))
+        self.fuse = nn.Sequential(SeparableConv(width + 32, width), SeparableConv(width, width))
         self.classifier = nn.Conv2d(width, n_classes, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -25,8 +25,9 @@ from driveguard.checkpoint import LAST
 from driveguard.config import TrainConfig
 from driveguard.data import CityscapesFrames, Joined, RestorationFrames
 from driveguard.degrade import DEFAULT_PROFILE
+from driveguard.filters import get_filter
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
-from driveguard.losses import get_loss, psnr, ssim
+from driveguard.losses import SSIM_WEIGHT, get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
 
 
@@ -139,6 +140,9 @@ def train_step(net, batch, optimizer, scaler, loss_fn, amp_dtype: torch.dtype | 
     return loss
 
 
+MEDIAN_3 = get_filter("median", ksize=3)  # validation's baseline
+
+
 @torch.no_grad()
 def validate(
     model,
@@ -163,10 +167,8 @@ def validate(
             x = s["degraded"][None].to(device)
             y = s["clean"][None].to(device)
             restored = model(x, s["previous"][None].to(device) if temporal else None).clamp(0, 1)
-            deg = (s["degraded"].numpy().transpose(1, 2, 0) * 255).round().astype(np.uint8)
-            median = torch.from_numpy(cv2.medianBlur(deg, 3).transpose(2, 0, 1).astype(np.float32) / 255)[
-                None
-            ]
+            filtered = MEDIAN_3(s["degraded"].numpy().transpose(1, 2, 0))
+            median = torch.from_numpy(filtered.transpose(2, 0, 1).copy())[None]
             sums["mse"] += float(torch.mean((restored - y) ** 2))
             sums["ssim"] += float(ssim(restored, y))
             sums["median_mse"] += float(torch.mean((median.to(device) - y) ** 2))
@@ -217,7 +219,8 @@ class _Restorer:
         metrics = validate(
             self.model, cfg.data, self.model.temporal, self.device, cfg.val_frames, cfg.seed, cfg.attacks
         )
-        score = metrics["mean_1_4"]["mse"] + 0.1 * (1 - metrics["mean_1_4"]["ssim"])
+        # scored as the SSIM-MSE loss scores
+        score = metrics["mean_1_4"]["mse"] + SSIM_WEIGHT * (1 - metrics["mean_1_4"]["ssim"])
         columns = {f"val{lv}_{m}": metrics[str(lv)][m] for lv in range(5) for m in ("mse", "psnr", "ssim")}
         return score, metrics, columns
 
