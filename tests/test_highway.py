@@ -99,6 +99,28 @@ def roundabout_town(tmp_path_factory):
     return root / "towns" / specs[0].id
 
 
+def test_both_kinds_of_town_go_through_one_protocol(roundabout_town, towns_dir, tmp_path):
+    from simdata.town.info import HIGHWAY_ENV, SUMO, read_town
+    from simdata.world.kinds import KINDS, check_town, kind_of
+
+    for folder, name in ((towns_dir / "town03", SUMO), (roundabout_town, HIGHWAY_ENV)):
+        info = read_town(folder)
+        kind = kind_of(info)
+        assert kind is KINDS[name] and info.kind == name
+        assert all((folder / f).is_file() for f in kind.files(info))
+        roads, _, _ = kind.roads(folder)
+        assert len(roads) > 4 and all(len(centre) >= 2 and width > 2.0 for centre, width in roads)
+    # a kind builds what it names: the roundabout again, in a fresh folder
+    spec = plan_towns(1, seed=0, styles=["roundabout"])[0]
+    (tmp_path / "again").mkdir()
+    again = KINDS[HIGHWAY_ENV].build(spec, tmp_path / "again")
+    assert again == read_town(roundabout_town)
+    # and a folder missing one of its kind's files is named
+    (tmp_path / "again" / highway.LANES_FILE).unlink()
+    with pytest.raises(FileNotFoundError, match="lacks lanes.json"):
+        check_town(tmp_path / "again")
+
+
 def test_a_roundabout_town_records_episodes_in_the_dataset_format(roundabout_town, tmp_path):
     import json
 

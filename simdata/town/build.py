@@ -22,7 +22,7 @@ from typing import Any
 from simdata import __version__, seeds
 from simdata.folders import move_into_place, staging_dir
 from simdata.town import highway, sumo
-from simdata.town.info import TOWN_JSON, TownInfo, read_town
+from simdata.town.info import HIGHWAY_ENV, SUMO, TOWN_JSON, TownInfo, read_town
 from simdata.town.network import read_network
 from simdata.town.plainnet import write_plain
 from simdata.town.recipe import (
@@ -407,8 +407,9 @@ def _count_routes(folder: Path, route_files: list[str]) -> dict[str, int]:
     return counts
 
 
-def _build_highway_into(spec: TownSpec, folder: Path) -> TownInfo:
-    """A highway-env scene: its lanes (lanes.json) and town.json; highway-env runs its traffic."""
+def build_highway_scene(spec: TownSpec, folder: Path) -> TownInfo:
+    """A highway-env scene into `folder`: its lanes (lanes.json) and town.json; highway-env
+    runs its traffic."""
     if spec.source is not None:
         raise ValueError(
             f"style {spec.recipe.name!r} is a highway-env scene; imported networks need a SUMO style"
@@ -424,9 +425,8 @@ def _build_highway_into(spec: TownSpec, folder: Path) -> TownInfo:
     return TownInfo.from_dict(info)
 
 
-def _build_into(spec: TownSpec, folder: Path) -> TownInfo:
-    if spec.recipe.network.is_highway:
-        return _build_highway_into(spec, folder)
+def build_sumo_town(spec: TownSpec, folder: Path) -> TownInfo:
+    """A SUMO town into `folder`: its network, demand, configuration and town.json."""
     build_network(spec, folder)
     network = read_network(folder / NET_FILE)
     if not network.driving_lanes():
@@ -438,6 +438,15 @@ def _build_into(spec: TownSpec, folder: Path) -> TownInfo:
     info["stats"] = {**network.stats(), "routes": _count_routes(folder, route_files)}
     (folder / TOWN_JSON).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return TownInfo.from_dict(info)
+
+
+# the builder of each kind of town (simdata.town.info.SUMO, HIGHWAY_ENV); a recipe says its kind
+BUILDERS = {SUMO: build_sumo_town, HIGHWAY_ENV: build_highway_scene}
+
+
+def recipe_kind(recipe: Recipe) -> str:
+    """The kind of town a recipe makes."""
+    return HIGHWAY_ENV if recipe.network.is_highway else SUMO
 
 
 def build_town(spec: TownSpec, out: Path, overwrite: bool = False) -> tuple[TownInfo, bool]:
@@ -461,7 +470,7 @@ def build_town(spec: TownSpec, out: Path, overwrite: bool = False) -> tuple[Town
             )
     staging = staging_dir(final)
     try:
-        info = _build_into(spec, staging)
+        info = BUILDERS[recipe_kind(spec.recipe)](spec, staging)
         move_into_place(staging, final)
     finally:
         if staging.exists():

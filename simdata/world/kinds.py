@@ -1,9 +1,10 @@
 """The two kinds of town behind one protocol: a SUMO town and a highway-env scene.
 
-Everything that differs between them when a built town is used goes through `TownKind`:
-which files a complete folder holds, how its static world is built, how its traffic is
-opened, and its roads for a map. `kind_of(info)` picks the kind from town.json (building a
-town is the town layer's: there the recipe picks the builder, before a town.json exists).
+Everything that differs between them goes through `TownKind`: how a town of the kind is
+built, which files a complete folder holds, how its static world is built, how its traffic
+is opened, and its roads for a map. `kind_of(info)` picks the kind from town.json. The
+builders themselves are the town layer's (simdata.town.build.BUILDERS, which
+`simdata towns` uses below this layer), so both dispatch on the same kind names.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from simdata.snapshot import Traffic
-from simdata.town.build import NET_FILE, SUMOCFG_FILE
+from simdata.town.build import BUILDERS, NET_FILE, SUMOCFG_FILE, TownSpec
 from simdata.town.highway import LANES_FILE, HighwayTraffic, read_lanes
 from simdata.town.info import HIGHWAY_ENV, SUMO, TownInfo, read_town
 from simdata.town.network import read_network
@@ -40,6 +41,10 @@ class TownKind(Protocol):
     # how much of the warm-up the ego drives in the traffic before the first frame [s]
     ego_warmup_s: float
 
+    def build(self, spec: TownSpec, folder: Path) -> TownInfo:
+        """Build a town of this kind into `folder` (see simdata.town.build.build_town)."""
+        ...
+
     def files(self, info: TownInfo) -> list[str]:
         """The files a complete town folder of this kind holds."""
         ...
@@ -60,6 +65,9 @@ class SumoTown:
 
     name = SUMO
     ego_warmup_s = EGO_WARMUP_S
+
+    def build(self, spec: TownSpec, folder: Path) -> TownInfo:
+        return BUILDERS[SUMO](spec, folder)
 
     def files(self, info: TownInfo) -> list[str]:
         return [NET_FILE, SUMOCFG_FILE, *info.files.get("routes", [])]
@@ -85,6 +93,9 @@ class HighwayScene:
 
     name = HIGHWAY_ENV
     ego_warmup_s = 0.0
+
+    def build(self, spec: TownSpec, folder: Path) -> TownInfo:
+        return BUILDERS[HIGHWAY_ENV](spec, folder)
 
     def files(self, info: TownInfo) -> list[str]:
         return list(info.files.values())
