@@ -61,3 +61,18 @@ def test_a_forbidden_import_breaks_a_contract(tree, module, statement, contract)
     assert result.returncode != 0
     broken = result.stdout.split("Broken contracts", 1)[-1]
     assert contract in broken, result.stdout
+
+
+def test_reading_a_dataset_loads_no_3d_world_and_no_opengl():
+    """`import simdata.dataset` (what driveguard reads datasets with), checked as Python runs it."""
+    result = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", "import simdata.dataset"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    loaded = {line.rsplit("|", 1)[-1].strip() for line in result.stderr.splitlines() if "|" in line}
+    assert "simdata.dataset.format" in loaded
+    heavy = {m for m in loaded if m.split(".")[0] in ("pyrender", "OpenGL", "shapely", "trimesh", "libsumo")}
+    assert not heavy, sorted(heavy)[:5]
