@@ -35,7 +35,8 @@ class Camera:
     # mount: height above the road, and forward of the vehicle's box centre [m]
     mount_height_m: float = 1.5
     mount_forward_m: float = 0.6
-    # pitch down (positive) [deg]
+    # how far the mount tilts the camera down [deg] (negative: up); the one place a pitch is
+    # positive downwards: everything after the pose works in view_elevation_rad, positive up
     pitch_deg: float = 0.0
     near_m: float = 0.3
     far_m: float = 600.0
@@ -80,6 +81,12 @@ class Camera:
         m[:3, 0], m[:3, 1], m[:3, 2] = right, up, -look
         m[:3, 3] = [x + fwd[0] * self.mount_forward_m, y + fwd[1] * self.mount_forward_m, self.mount_height_m]
         return m
+
+    @staticmethod
+    def view_elevation_rad(pose: np.ndarray) -> float:
+        """How far above the horizon a pose looks [rad]: positive looking up. The sky, fog and
+        weather take this (so a camera with pitch_deg = 10 looks at elevation -10 degrees)."""
+        return math.asin(float(np.clip(-pose[2, 2], -1.0, 1.0)))
 
     def project(self, pose: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) -> pixel coordinates (N, 2) (u right, v down) and depth along the view [m]."""

@@ -183,8 +183,9 @@ def test_traffic_light_heads_show_the_sumo_state(snap, scene):
 
 
 def test_the_sky_gradient_follows_the_camera_pitch(lane_view, snap, scene, towns_dir):
-    # Camera.pitch_deg is positive looking down, the sky's pitch positive looking up: looking
-    # down, the top rows are near the horizon and take its colour; looking up, the zenith's
+    # Camera.pitch_deg is positive looking down; the sky takes Camera.view_elevation_rad,
+    # positive looking up. Looking down, the top rows are near the horizon and take its
+    # colour; looking up, they are nearer the zenith and take more of the zenith's.
     world, camera, renderer = scene
     x, y, yaw = lane_view
     light = lighting(preset("ClearNoon"))
@@ -198,3 +199,5 @@ def test_the_sky_gradient_follows_the_camera_pitch(lane_view, snap, scene, towns
         # where the top rows' sky lies between the horizon (0) and the zenith (1) colours
         share[pitch] = float(np.mean((top - horizon) @ (zenith - horizon)) / np.sum((zenith - horizon) ** 2))
     assert share[15.0] < share[-15.0] - 0.2, share
+    down = Camera(camera.width, camera.height, pitch_deg=15.0).pose(x, y, yaw)
+    assert Camera.view_elevation_rad(down) == pytest.approx(-math.radians(15.0))

@@ -168,7 +168,7 @@ def test_sky_is_a_gradient_from_horizon_to_zenith():
     assert s.shape == (H, W, 3) and s.dtype == np.float32
     assert np.allclose(s[int(CY)], light.sky_horizon_rgb, atol=0.02)
     assert s[0, 0, 2] - s[0, 0, 0] > s[int(CY), 0, 2] - s[int(CY), 0, 0]  # bluer upwards
-    tilted = sky(H, W, FY, CY, light, pitch_rad=0.3)
+    tilted = sky(H, W, FY, CY, light, elevation_rad=0.3)
     up, level = tilted[int(CY), 0], s[int(CY), 0]
     assert up[2] - up[0] > level[2] - level[0] + 0.1  # looking up: the centre row is above the horizon
 

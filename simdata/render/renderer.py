@@ -602,8 +602,8 @@ class Renderer:
             fy=self.camera.fx,
             cy=self.camera.height / 2.0,
             rng=np.random.default_rng(seed),
-            # the sky follows the pose drawn: its view direction's elevation, positive looking up
-            pitch_rad=math.asin(float(np.clip(-pose[2, 2], -1.0, 1.0))),
+            # the sky follows the pose drawn
+            elevation_rad=Camera.view_elevation_rad(pose),
             pose=pose,
             time_s=snapshot.time_s,
         )

@@ -368,10 +368,12 @@ _STREAK_MAX_PX = 40
 
 
 @functools.lru_cache(maxsize=64)
-def _sky_rows(height: int, fy: float, cy: float, pitch_rad: float, light: Lighting) -> tuple[np.ndarray, ...]:
+def _sky_rows(
+    height: int, fy: float, cy: float, elevation_rad: float, light: Lighting
+) -> tuple[np.ndarray, ...]:
     """Per-row sky colour (H, 1, 3) and, under fog, per-row fog transmittance (H, 1)."""
     v = np.arange(height, dtype=np.float64)
-    elev = np.arctan((cy - v) / fy) + pitch_rad
+    elev = np.arctan((cy - v) / fy) + elevation_rad
     s = np.clip(np.sin(elev), 0.0, 1.0)
     w = (s**0.6)[:, None]
     zen, hor = np.asarray(light.sky_zenith_rgb), np.asarray(light.sky_horizon_rgb)
@@ -387,7 +389,7 @@ def _sky_rows(height: int, fy: float, cy: float, pitch_rad: float, light: Lighti
 
 
 def sky(
-    height: int, width: int, fy: float, cy: float, light: Lighting, *, pitch_rad: float = 0.0
+    height: int, width: int, fy: float, cy: float, light: Lighting, *, elevation_rad: float = 0.0
 ) -> np.ndarray:
     """Renders the sky gradient seen by a pinhole camera.
 
@@ -397,13 +399,13 @@ def sky(
         fy: Vertical focal length [px].
         cy: Principal point row [px].
         light: The lighting (its sky colours).
-        pitch_rad: Camera pitch, positive looking up [rad].
+        elevation_rad: The view's elevation, positive looking up [rad] (Camera.view_elevation_rad).
 
     Returns:
         (height, width, 3) float32 sRGB in 0..1, horizon colour blending to zenith colour by the
-        elevation atan((cy - v) / fy) + pitch of each row v.
+        elevation atan((cy - v) / fy) + elevation_rad of each row v.
     """
-    rows, _ = _sky_rows(int(height), float(fy), float(cy), float(pitch_rad), light)
+    rows, _ = _sky_rows(int(height), float(fy), float(cy), float(elevation_rad), light)
     return np.broadcast_to(rows, (int(height), int(width), 3)).copy()
 
 
@@ -586,7 +588,7 @@ def compose(
     fy: float,
     cy: float,
     rng: np.random.Generator,
-    pitch_rad: float = 0.0,
+    elevation_rad: float = 0.0,
     pose: np.ndarray | None = None,
     time_s: float = 0.0,
 ) -> np.ndarray:
@@ -599,7 +601,7 @@ def compose(
         fy: Vertical focal length [px].
         cy: Principal point row [px].
         rng: Draws the rain streaks (a seeded generator reproduces them; unused without rain).
-        pitch_rad: Camera pitch, positive looking up [rad].
+        elevation_rad: The view's elevation, positive looking up [rad] (Camera.view_elevation_rad).
         pose: The camera's 4x4 world-from-camera pose; with it the sky gets clouds, the sun
             or moon and stars (`sky_details`), without it the plain gradient.
         time_s: Simulation time [s], which the clouds drift with.
@@ -616,7 +618,7 @@ def compose(
             f"{rgb.dtype} and depth {depth_m.shape}"
         )
     h, w = depth_m.shape
-    rows, sky_trans = _sky_rows(h, float(fy), float(cy), float(pitch_rad), light)
+    rows, sky_trans = _sky_rows(h, float(fy), float(cy), float(elevation_rad), light)
     is_sky = ~(depth_m > 0)
     fog_on, rain = light.fog_density_per_m > 0, light.rain
     # Channel-by-channel work on strided views: numpy broadcasts over a trailing axis of 3 slowly.
