@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from driveguard import seeds
 from driveguard.data import RestorationFrames
 from driveguard.degrade import LEVELS, Profile
 from driveguard.evaluate import PAPER_TABLE2, _image
@@ -65,7 +66,9 @@ def distance(scores: dict[str, dict[str, float]]) -> float:
 
 def filter_scores(data: str, profile: Profile, *, frames: int = 16, seed: int = 0) -> dict[str, Any]:
     """Median and bilateral PSNR and SSIM on val frames attacked by `profile`, per level."""
-    tune = RestorationFrames(data, "val", level=2, seed=seed + 1, limit=6, attacks=profile)
+    tune = RestorationFrames(
+        data, "val", level=2, seed=seeds.offset(seed, seeds.VAL_ATTACKS), limit=6, attacks=profile
+    )
     samples = [
         (_image(s["degraded"]), _image(s["clean"]), None) for s in (tune[i] for i in range(min(6, len(tune))))
     ]

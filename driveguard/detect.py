@@ -24,7 +24,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from driveguard import checkpoint
+from driveguard import checkpoint, seeds
 from driveguard.config import DetectConfig
 from driveguard.data import RestorationFrames
 from driveguard.degrade import ARTIFACTS, LEVELS, NOISES, Attack, get_profile, sample_attack
@@ -88,8 +88,10 @@ def _validate(model: Detector, cfg: DetectConfig, device: torch.device) -> dict[
     scores: dict[int, list[float]] = {level: [] for level in LEVELS}
     hits = total = 0
     for level in LEVELS:
-        val = RestorationFrames(cfg.data, "val", level=level, seed=cfg.seed + 1, limit=cfg.val_frames,
-                                attacks=cfg.attacks)  # fmt: skip
+        seed = seeds.offset(cfg.seed, seeds.VAL_ATTACKS)
+        val = RestorationFrames(
+            cfg.data, "val", level=level, seed=seed, limit=cfg.val_frames, attacks=cfg.attacks
+        )
         for index in range(min(cfg.val_frames, len(val))):
             p, est = predict(model, val[index]["degraded"][None].to(device))
             scores[level].append(float(p[0]))
@@ -107,7 +109,7 @@ def _batch(cleans: list[torch.Tensor], cfg: DetectConfig, step: int) -> tuple[to
     """Attack a batch of clean crops: one in four stays clean, the rest get a level 1-4 and
     the profile's own attack or, for SINGLE_KIND_SHARE of them, one kind alone, so that an
     artifact without noise is seen too. Seeded by (seed, step)."""
-    rng = np.random.default_rng([cfg.seed, step, 11])
+    rng = seeds.detect_batch(cfg.seed, step)
     frames, levels = [], []
     for clean in cleans:
         image = clean.numpy().transpose(1, 2, 0)
@@ -126,7 +128,12 @@ def _threshold(model: Detector, cfg: DetectConfig, device: torch.device) -> floa
     """The P(attacked) above which a frame is flagged: 0.5, or more if needed so that at most
     1% of the val town's clean frames (whole frames, as evaluated) are flagged."""
     val = RestorationFrames(
-        cfg.data, "val", level=0, seed=cfg.seed + 1, limit=4 * cfg.val_frames, attacks=cfg.attacks
+        cfg.data,
+        "val",
+        level=0,
+        seed=seeds.offset(cfg.seed, seeds.VAL_ATTACKS),
+        limit=4 * cfg.val_frames,
+        attacks=cfg.attacks,
     )
     scores = np.array([predict(model, val[i]["clean"][None].to(device))[0][0] for i in range(len(val))])
     return float(max(THRESHOLD, np.quantile(scores, 0.99))) if len(scores) else THRESHOLD
@@ -259,7 +266,7 @@ def detection_report(
         "kinds": {},
         "level_accuracy": {},
     }
-    rng = np.random.default_rng([seed, 31])
+    rng = seeds.stream(seed, seeds.DETECT_KINDS)
     for level in LEVELS[1:]:
         attacked = RestorationFrames(data, "test", level=level, seed=seed, limit=frames, attacks=profile)
         images = [attacked[i]["degraded"].numpy().transpose(1, 2, 0) for i in range(n)]

@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from driveguard import seeds
 from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float, to_uint8
 
 
@@ -75,7 +76,7 @@ class AttackObservation(_RGBWrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
-            self._rng = np.random.default_rng([seed, 7])
+            self._rng = seeds.stream(seed, seeds.GUARD_ATTACKS)
         self._attack = sample_attack(self.level, self._rng, self.attacks)
         return super().reset(seed=seed, options=options)
 

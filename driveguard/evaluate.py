@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from driveguard import plots
+from driveguard import plots, seeds
 from driveguard.data import RestorationFrames
 from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
 from driveguard.detect import detection_report, format_detection, load_detector
@@ -107,7 +107,15 @@ def evaluate(
         for run, (name, model) in zip(runs, restorers)
     ]
     # filter parameters from the val town, at a middle level
-    val = RestorationFrames(data, "val", temporal=True, level=2, seed=seed + 1, limit=6, attacks=profile)
+    val = RestorationFrames(
+        data,
+        "val",
+        temporal=True,
+        level=2,
+        seed=seeds.offset(seed, seeds.VAL_ATTACKS),
+        limit=6,
+        attacks=profile,
+    )
     val_samples = [
         (_image(s["degraded"]), _image(s["clean"]), _image(s["previous"]))
         for s in (val[i] for i in range(min(6, len(val))))
@@ -251,7 +259,7 @@ def _blank_row(
     test = RestorationFrames(data, "test", temporal=True, level=0, seed=seed, limit=1)
     s = test[0]
     clean, previous_clean = _image(s["clean"]), _image(s["previous"])
-    rng = np.random.default_rng(seed + 7)
+    rng = np.random.default_rng(seeds.offset(seed, seeds.TEMPORAL_DEMO))
     # blanks only, placed apart in the two frames, with the profile's light noise
     attack = Attack(
         level=3, noises=("gaussian",), artifact="blank", profile=get_profile(profile), strength=(0.5,)

@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from driveguard import seeds
 from driveguard.degrade import DEFAULT_PROFILE, sample_attack, to_float, to_uint8
 from simdata.classes import colorize
 from simdata.dataset.video import VideoWriter
@@ -251,9 +252,9 @@ def restore(
     restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
     profile = attacks or restorer.attacks
     stream_attack = None
-    rng = np.random.default_rng([seed, 1])
+    rng = seeds.stream(seed, seeds.STREAM_NOISE)
     if attack is not None:
-        stream_attack = sample_attack(attack, np.random.default_rng([seed, 0]), profile)
+        stream_attack = sample_attack(attack, seeds.stream(seed, seeds.STREAM_ATTACK), profile)
     writer = _Writer(Path(out), frames.fps)
     stream = Stream(restorer)
     started, count, done = time.perf_counter(), 0, False

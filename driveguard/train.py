@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import torch
 
-from driveguard import checkpoint
+from driveguard import checkpoint, seeds
 from driveguard.checkpoint import LAST
 from driveguard.config import TrainConfig
 from driveguard.data import CityscapesFrames, Joined, RestorationFrames
@@ -158,7 +158,13 @@ def validate(
     out: dict[str, Any] = {}
     for level in range(5):
         data = RestorationFrames(
-            root, "val", temporal=temporal, level=level, seed=seed + 999, limit=frames, attacks=attacks
+            root,
+            "val",
+            temporal=temporal,
+            level=level,
+            seed=seeds.offset(seed, seeds.TRAIN_VALIDATION),
+            limit=frames,
+            attacks=attacks,
         )
         sums = {"mse": 0.0, "ssim": 0.0, "median_mse": 0.0, "median_ssim": 0.0}
         n = 0
