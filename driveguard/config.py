@@ -16,6 +16,13 @@ SCHEDULES = {"cosine": 4e-3, "paper": 1e-4}  # name -> default peak learning rat
 PRECISIONS = ("auto", "fp32", "bf16")
 
 
+def _at_least(config, low: int, *names: str) -> None:
+    """Raise, naming the field and its value, if any of `names` of `config` is below `low`."""
+    for name in names:
+        if getattr(config, name) < low:
+            raise ValueError(f"{name} must be >= {low}, got {getattr(config, name)}")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """A training run. Saved in every checkpoint."""
@@ -60,14 +67,10 @@ class TrainConfig:
             raise ValueError(f"unknown schedule {self.schedule!r}; valid: {', '.join(SCHEDULES)}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
-        for name in ("epochs", "batch_size", "val_frames"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        _at_least(self, 1, "epochs", "batch_size", "val_frames")
         if self.workers is None:
             object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))
-        for name in ("max_steps", "workers"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        _at_least(self, 0, "max_steps", "workers")
         if self.lr is None:
             object.__setattr__(self, "lr", SCHEDULES[self.schedule])
         if not self.lr > 0:
@@ -98,9 +101,7 @@ class SegConfig:
     device: str = "auto"
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "val_frames"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        _at_least(self, 1, "epochs", "batch_size", "val_frames")
         if not 0.0 <= self.quality <= 1.0:
             raise ValueError(f"quality is a probability, in [0, 1], got {self.quality}")
 
@@ -122,7 +123,5 @@ class DetectConfig:
     device: str = "auto"
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "val_frames"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        _at_least(self, 1, "steps", "batch_size", "val_frames")
         get_profile(self.attacks)

@@ -202,9 +202,8 @@ def _distributed(device: torch.device) -> tuple[int, int]:
     return dist.get_rank(), world
 
 
-LOG_FIELDS = ["step", "epoch", "loss", "lr"] + [
-    f"val{lv}_{m}" for lv in range(5) for m in ("mse", "psnr", "ssim")
-]
+VAL_COLUMNS = [(lv, m) for lv in range(5) for m in ("mse", "psnr", "ssim")]  # val<level>_<metric>
+LOG_FIELDS = ["step", "epoch", "loss", "lr"] + [f"val{lv}_{m}" for lv, m in VAL_COLUMNS]
 
 
 class _Restorer:
@@ -227,7 +226,7 @@ class _Restorer:
         )
         # scored as the SSIM-MSE loss scores
         score = metrics["mean_1_4"]["mse"] + SSIM_WEIGHT * (1 - metrics["mean_1_4"]["ssim"])
-        columns = {f"val{lv}_{m}": metrics[str(lv)][m] for lv in range(5) for m in ("mse", "psnr", "ssim")}
+        columns = {f"val{lv}_{m}": metrics[str(lv)][m] for lv, m in VAL_COLUMNS}
         return score, metrics, columns
 
     def state(self, step: int, epoch: int, best: float, metrics: dict[str, Any]) -> dict[str, Any]:

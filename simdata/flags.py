@@ -36,37 +36,31 @@ def with_defaults_shown(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     return parser
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1, with an error that names the value."""
+def _bounded(text: str, convert, noun: str, bound: int, strict: bool):
+    """`text` as a number above `bound` (or at least it), with errors that name the value."""
+    relation = ">" if strict else ">="
     try:
-        value = int(text)
+        value = convert(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+        raise argparse.ArgumentTypeError(f"must be {noun} {relation} {bound}, got {text!r}") from None
+    if not (value > bound if strict else value >= bound):
+        raise argparse.ArgumentTypeError(f"must be {relation} {bound}, got {value}")
     return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    return _bounded(text, int, "a whole number", 1, strict=False)
 
 
 def non_negative_int(text: str) -> int:
-    """argparse type: an integer >= 0, with an error that names the value."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+    """argparse type: an integer >= 0."""
+    return _bounded(text, int, "a whole number", 0, strict=False)
 
 
 def positive_float(text: str) -> float:
-    """argparse type: a number > 0, with an error that names the value."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
-    return value
+    """argparse type: a number > 0."""
+    return _bounded(text, float, "a number", 0, strict=True)
 
 
 def size_arg(text: str) -> tuple[int, int]:

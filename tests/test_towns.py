@@ -11,12 +11,11 @@ from simdata.town import sumo
 from simdata.town.build import (
     NET_FILE,
     ROUTE_FILE,
-    TOWN_JSON,
     build_town,
     build_towns,
     plan_towns,
-    read_town,
 )
+from simdata.town.info import TOWN_JSON, read_town
 from simdata.town.network import read_network
 from simdata.town.recipe import STYLE_ORDER
 

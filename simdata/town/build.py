@@ -22,7 +22,7 @@ from typing import Any
 from simdata import __version__, seeds
 from simdata.folders import move_into_place, staging_dir
 from simdata.town import highway, sumo
-from simdata.town.info import HIGHWAY_ENV, SUMO, TOWN_JSON, TownInfo, read_town
+from simdata.town.info import HIGHWAY_ENV, SUMO, TOWN_JSON, TownInfo
 from simdata.town.network import read_network
 from simdata.town.plainnet import write_plain
 from simdata.town.recipe import (
@@ -462,7 +462,7 @@ def build_town(spec: TownSpec, out: Path, overwrite: bool = False) -> tuple[Town
         except (OSError, ValueError):  # no town.json, or not JSON: not a complete town
             stored = None
         if isinstance(stored, dict) and {k: stored.get(k) for k in spec.identity()} == spec.identity():
-            return read_town(final), False
+            return TownInfo.from_dict(stored), False
         if not overwrite:
             raise FileExistsError(
                 f"{final} already holds a different town (other recipe, seed or version); "
