@@ -222,6 +222,14 @@ def build_parser() -> argparse.ArgumentParser:
                 type=float,
                 help="probability of a blur and of a contrast change per training crop (0: none)",
             ),
+            "colour": dict(
+                type=float,
+                help="probability of a hue turn and saturation change per training crop (0: none)",
+            ),
+            "zoom": dict(
+                type=float,
+                help="training crops at a scale drawn from [1/ZOOM, ZOOM] (1: none)",
+            ),
             "seed": dict(type=non_negative_int, help="seed of weights and crops"),
             "val_frames": dict(type=positive_int, metavar="N", help="val frames"),
             "device": DEVICE,

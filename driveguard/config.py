@@ -96,14 +96,22 @@ class SegConfig:
     balance: float = 0.5
     # probability of each of vary_quality's changes on a training crop; 0: none
     quality: float = 0.5
+    # probability of vary_colour's hue turn and saturation change on a training crop; 0: none
+    # (off: it cost val mIoU, 0.45 -> 0.40, for +0.01 on the test town; docs/results.md)
+    colour: float = 0.0
+    # training crops show the frame at a scale drawn log-uniformly in [1/zoom, zoom]; 1: none
+    zoom: float = 2.0
     seed: int = 0
     val_frames: int = 48
     device: str = "auto"
 
     def __post_init__(self) -> None:
         _at_least(self, 1, "epochs", "batch_size", "val_frames")
-        if not 0.0 <= self.quality <= 1.0:
-            raise ValueError(f"quality is a probability, in [0, 1], got {self.quality}")
+        for name in ("quality", "colour"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} is a probability, in [0, 1], got {getattr(self, name)}")
+        if self.zoom < 1.0:
+            raise ValueError(f"zoom is the largest scale factor, at least 1 (1: none), got {self.zoom}")
 
 
 @dataclass(frozen=True)

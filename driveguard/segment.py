@@ -7,9 +7,11 @@ spatial pyramid pooling head (rates 2, 4, 6 and image pooling), DeepLabv3+'s dec
 joins the 1/4-resolution features, and bilinear upsampling. It is trained on clean
 train-town frames only, with no downloaded weights: 12 epochs of a warm-up + cosine
 schedule, cross-entropy weighted by (class pixel share)^-0.5 so that rare classes count,
-and half the crops blurred and half given another contrast (vary_quality), the ordinary
-augmentation a model trained on a large varied dataset has had: without it, the model reads
-any softening of a frame (a restorer's, a filter's) as a change of class.
+crops at a scale drawn from [1/2, 2] (DeepLab's own augmentation: a facade that fills half
+the frame in a narrow street is then no new sight), and half the crops blurred and half given
+another contrast (vary_quality), the ordinary augmentation a model trained on a large varied
+dataset has had: without it, the model reads any softening of a frame (a restorer's, a
+filter's) as a change of class.
 """
 
 from __future__ import annotations
@@ -105,12 +107,14 @@ class SegFrames(TorchDataset):
         limit: int | None = None,
         cache: bool = False,
         quality: float = 0.0,
+        colour: float = 0.0,
+        zoom: float = 1.0,
     ) -> None:
         self.dataset, self.items, size = load_split(root, split, limit=limit)
         self.cache = FrameCache(self.dataset, ("rgb", "labels"), enabled=cache)
         check_crop(crop, size)
         self.size, self.crop, self.augment, self.seed, self.epoch = size, crop, augment, seed, 0
-        self.quality = quality
+        self.quality, self.colour, self.zoom = quality, colour, zoom
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -125,13 +129,24 @@ class SegFrames(TorchDataset):
         if self.crop is not None:
             rng = np.random.default_rng([self.seed, self.epoch, index])
             cw, ch = self.crop
-            x0 = int(rng.integers(self.size[0] - cw + 1)) if self.augment else (self.size[0] - cw) // 2
-            y0 = int(rng.integers(self.size[1] - ch + 1)) if self.augment else (self.size[1] - ch) // 2
-            rgb, labels = rgb[y0 : y0 + ch, x0 : x0 + cw], labels[y0 : y0 + ch, x0 : x0 + cw]
+            # the region the crop shows: the crop's size, or under `zoom` that size / a scale
+            # drawn log-uniformly from [1/zoom, zoom], as far as the frame holds it
+            scale = float(np.exp(rng.uniform(-1, 1) * np.log(self.zoom))) if self.augment else 1.0
+            rw, rh = min(self.size[0], round(cw / scale)), min(self.size[1], round(ch / scale))
+            x0 = int(rng.integers(self.size[0] - rw + 1)) if self.augment else (self.size[0] - rw) // 2
+            y0 = int(rng.integers(self.size[1] - rh + 1)) if self.augment else (self.size[1] - rh) // 2
+            rgb, labels = rgb[y0 : y0 + rh, x0 : x0 + rw], labels[y0 : y0 + rh, x0 : x0 + rw]
+            if (rw, rh) != (cw, ch):
+                rgb = cv2.resize(np.ascontiguousarray(rgb), (cw, ch), interpolation=cv2.INTER_LINEAR)
+                labels = cv2.resize(
+                    np.ascontiguousarray(labels), (cw, ch), interpolation=cv2.INTER_NEAREST_EXACT
+                )
             if self.augment and rng.random() < 0.5:
                 rgb, labels = rgb[:, ::-1], labels[:, ::-1]
             if self.augment and self.quality:
                 rgb = vary_quality(rgb, rng, self.quality)
+            if self.augment and self.colour:
+                rgb = vary_colour(rgb, rng, self.colour)
         x = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float() / 255.0
         return {"rgb": x, "labels": torch.from_numpy(np.ascontiguousarray(labels)).long()}
 
@@ -150,6 +165,19 @@ def vary_quality(rgb: np.ndarray, rng: np.random.Generator, p: float) -> np.ndar
         mean = out.reshape(-1, 3).mean(axis=0)
         out = np.clip((out - mean) * contrast + mean + shift, 0, 255).astype(np.uint8)
     return out
+
+
+def vary_colour(rgb: np.ndarray, rng: np.random.Generator, p: float) -> np.ndarray:
+    """With probability p, the crop's colours changed as a whole: its hue turned by any angle
+    and its saturation scaled by 0.5-1.5. A town's palette (plastered facades in one, brick
+    or concrete in another) is then no cue to a class, so the model learns classes by shape
+    and context; without it, a facade of a colour no train town has reads as Pedestrian."""
+    if rng.random() >= p:
+        return rgb
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV).astype(np.int32)
+    hsv[..., 0] = (hsv[..., 0] + int(rng.integers(180))) % 180  # OpenCV's hue: 0-179
+    hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.5, 1.5), 0, 255)
+    return cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB)
 
 
 def class_weights(data: SegFrames, power: float) -> torch.Tensor:
@@ -236,7 +264,15 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     out, device = Path(cfg.out), pick_device(cfg.device)
     torch.manual_seed(cfg.seed)
     data = SegFrames(
-        cfg.data, "train", crop=cfg.crop, augment=True, seed=cfg.seed, cache=True, quality=cfg.quality
+        cfg.data,
+        "train",
+        crop=cfg.crop,
+        augment=True,
+        seed=cfg.seed,
+        cache=True,
+        quality=cfg.quality,
+        colour=cfg.colour,
+        zoom=cfg.zoom,
     )
     SegFrames(cfg.data, "val")  # fail now if there is no val split
     model = SegNet().to(device)

@@ -83,6 +83,55 @@ def test_quality_changes_are_seeded_and_only_under_training(data):
     assert torch.equal(still[0]["rgb"], SegFrames(data, "val")[0]["rgb"])
 
 
-def test_a_quality_outside_0_1_is_refused(tmp_path):
-    with pytest.raises(ValueError, match=r"quality is a probability, in \[0, 1\], got 1.5"):
-        SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), quality=1.5)
+def test_colour_changes_are_seeded_keep_brightness_and_only_under_training(data):
+    from driveguard.segment import SegFrames, vary_colour
+
+    image = np.random.default_rng(0).integers(0, 256, (32, 64, 3), dtype=np.uint8)
+    turned = vary_colour(image, np.random.default_rng(5), 1.0)
+    assert np.array_equal(turned, vary_colour(image, np.random.default_rng(5), 1.0))
+    assert turned.shape == image.shape and turned.dtype == np.uint8
+    assert np.array_equal(vary_colour(image, np.random.default_rng(5), 0.0), image)
+    # the colours move (by a seeded angle); each pixel's value (its largest channel) stays
+    turns = [vary_colour(image, np.random.default_rng(seed), 1.0) for seed in range(8)]
+    assert max(np.abs(t.astype(int) - image).mean() for t in turns) > 40
+    assert all(np.abs(t.max(axis=2).astype(int) - image.max(axis=2)).max() <= 2 for t in turns)
+    plain = SegFrames(data, "train", crop=(64, 32), augment=True, seed=1)
+    varied = SegFrames(data, "train", crop=(64, 32), augment=True, seed=1, colour=1.0)
+    assert torch.equal(plain[0]["labels"], varied[0]["labels"])
+    assert not torch.equal(plain[0]["rgb"], varied[0]["rgb"])
+    still = SegFrames(data, "val", colour=1.0)
+    assert torch.equal(still[0]["rgb"], SegFrames(data, "val")[0]["rgb"])
+
+
+def test_zoomed_crops_keep_labels_and_pixels_together(data):
+    from driveguard.segment import SegFrames
+
+    # a frame of vertical stripes 8 px wide, each of its own class and grey level
+    stripes = (np.arange(64) // 8 + 1).astype(np.uint8)
+    labels = np.repeat(stripes[None], 32, axis=0)
+    frame = {"labels": labels, "rgb": np.repeat((labels * 25)[..., None], 3, axis=2)}
+    zoomed = SegFrames(data, "train", crop=(32, 16), augment=True, seed=1, zoom=2.0)
+    zoomed.cache.load = lambda episode, i: frame
+    widths = []
+    for epoch in range(12):
+        zoomed.set_epoch(epoch)
+        sample = zoomed[0]
+        rgb, lab = (sample["rgb"][1] * 255).round().numpy(), sample["labels"].numpy()
+        assert rgb.shape == lab.shape == (16, 32)
+        # each pixel's grey level is nearest to its class's (bilinear blends at stripe edges)
+        assert np.mean(np.abs(rgb - lab * 25) <= 13) > 0.9
+        edges = np.flatnonzero(np.diff(lab[0].astype(int))) + 1
+        widths += np.diff(edges).tolist()  # the stripes whole in the crop
+    # the stripes appear wider and narrower than the frame's 8 px
+    assert max(widths) > 10 and min(widths) < 6
+
+
+def test_a_zoom_under_1_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="zoom is the largest scale factor, at least 1"):
+        SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), zoom=0.5)
+
+
+@pytest.mark.parametrize("name", ["quality", "colour"])
+def test_a_probability_outside_0_1_is_refused(tmp_path, name):
+    with pytest.raises(ValueError, match=rf"{name} is a probability, in \[0, 1\], got 1.5"):
+        SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), **{name: 1.5})
