@@ -97,7 +97,7 @@ class SegConfig:
     # probability of each of vary_quality's changes on a training crop; 0: none
     quality: float = 0.5
     # probability of vary_colour's hue turn and saturation change on a training crop; 0: none
-    # (off: it cost val mIoU, 0.45 -> 0.40, for +0.01 on the test town; docs/results.md)
+    # (off: it cost val mIoU on the default dataset; docs/results.md)
     colour: float = 0.0
     # training crops show the frame at a scale drawn log-uniformly in [1/zoom, zoom]; 1: none
     zoom: float = 2.0

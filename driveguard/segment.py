@@ -169,9 +169,9 @@ def vary_quality(rgb: np.ndarray, rng: np.random.Generator, p: float) -> np.ndar
 
 def vary_colour(rgb: np.ndarray, rng: np.random.Generator, p: float) -> np.ndarray:
     """With probability p, the crop's colours changed as a whole: its hue turned by any angle
-    and its saturation scaled by 0.5-1.5. A town's palette (plastered facades in one, brick
-    or concrete in another) is then no cue to a class, so the model learns classes by shape
-    and context; without it, a facade of a colour no train town has reads as Pedestrian."""
+    and its saturation scaled by 0.5-1.5, so that a town's palette (plastered facades in one,
+    brick or concrete in another) is less of a cue to a class. Off by default: on the default
+    dataset it cost val mIoU (docs/results.md)."""
     if rng.random() >= p:
         return rgb
     hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV).astype(np.int32)
