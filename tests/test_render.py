@@ -148,6 +148,25 @@ def test_fog_lowers_contrast_more_far_away(lane_view, snap, scene, towns_dir):
     assert kept(far) < kept(near)
 
 
+def test_lamps_and_headlights_light_the_road_at_night(lane_view, snap, scene, monkeypatch):
+    # the world shader has its point and spot light loops only in a variant for frames with
+    # such lights: a night frame must get them, and a day frame between must change nothing
+    from simdata.render import renderer as render_module
+
+    world, camera, renderer = scene
+    pose = camera.pose(*lane_view)
+    night = lighting(preset("ClearNight"))
+    lit = renderer.render(snap(), pose, night)
+    renderer.render(snap(), pose, lighting(preset("ClearNoon")))
+    assert np.array_equal(renderer.render(snap(), pose, night).rgb, lit.rgb)
+    monkeypatch.setattr(render_module, "HEADLIGHT_INTENSITY", 0.0)
+    monkeypatch.setattr(render_module, "LAMP_INTENSITY", 0.0)
+    dark = renderer.render(snap(), pose, night)
+    road = lit.labels == classes.ID["Road"]
+    assert road.sum() > 100
+    assert lit.rgb[road].astype(float).mean() > dark.rgb[road].astype(float).mean() + 5
+
+
 def test_same_inputs_give_identical_frames(lane_view, snap, scene, towns_dir):
     world, camera, renderer = scene
     x, y, yaw = lane_view

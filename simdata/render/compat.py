@@ -240,7 +240,7 @@ def hook(inner, renderer, *, shader_dir: str, shadow_half_m: float) -> None:
     way that follows the view and is redrawn only when stale, the label pass's depth kept
     for the colour pass, and our framebuffer readback. Reads and sets these attributes of
     `renderer`: _pr, _draw, _shadow_draw, _in_shadow_pass, _shadow_stale, _light_mats,
-    _focus, _labels_drawn, _reuse_depth, camera."""
+    _focus, _labels_drawn, _reuse_depth, _lights (point and spot light nodes), camera."""
     pr = renderer._pr
     from pyrender import renderer as prenderer  # noqa: PLC0415 - loaded by load()
     from pyrender.shader_program import ShaderProgramCache  # noqa: PLC0415 - loaded by load()
@@ -251,6 +251,11 @@ def hook(inner, renderer, *, shader_dir: str, shadow_half_m: float) -> None:
         def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
             mine = fragment_shader in ("mesh.frag", "segmentation.frag")
             self.shader_dir = shader_dir if mine else stock
+            if fragment_shader == "mesh.frag" and renderer._lights:
+                # the point and spot light loops cost llvmpipe about as much as all the
+                # rest of the shader even when they run zero times, so the world shader
+                # has them only in a variant for frames that hold such lights
+                defines = {**(defines or {}), "LOCAL_LIGHTS": 1}
             return super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
 
     inner._program_cache = WorldShaders()

@@ -118,21 +118,24 @@ void main()
     // sky light from above, weaker on walls and undersides
     vec3 color = base.rgb * ambient_light * (0.7 + 0.3 * n.z);
 
-    for (int i = 0; i < n_directional_lights; i++) {
-        vec3 l = -normalize(directional_lights[i].direction);
-        float ndl = max(dot(n, l), 0.0);
-        if (ndl <= 0.0) continue;
-        vec3 radiance = directional_lights[i].color * directional_lights[i].intensity;
+    // the sun, the one directional light of a simdata scene (a loop over the lights cost
+    // llvmpipe more than the lighting itself)
+    vec3 l = -normalize(directional_lights[0].direction);
+    float ndl = max(dot(n, l), 0.0);
+    if (n_directional_lights > 0 && ndl > 0.0) {
+        vec3 radiance = directional_lights[0].color * directional_lights[0].intensity;
         vec3 lit = base.rgb * ndl;
         if (spec_weight > 0.05) {  // only glossy (wet, glass, paint) surfaces pay for highlights
             vec3 h = normalize(l + v);
             lit += spec_weight * pow(max(dot(n, h), 0.0), shininess);
         }
 #ifdef DIRECTIONAL_LIGHT_SHADOWS
-        lit *= 1.0 - shadowed(directional_lights[i].light_matrix, directional_lights[i].shadow_map, ndl);
+        lit *= 1.0 - shadowed(directional_lights[0].light_matrix, directional_lights[0].shadow_map, ndl);
 #endif
         color += lit * radiance;
     }
+    // lamps and headlights: only in the variant for frames that have them lit (compat.hook)
+#ifdef LOCAL_LIGHTS
     for (int i = 0; i < n_point_lights; i++) {
         vec3 d = point_lights[i].position - frag_position;
         float dist2 = dot(d, d);
@@ -157,6 +160,7 @@ void main()
         color += (base.rgb * ndl + spec_weight * pow(max(dot(n, h), 0.0), shininess))
                  * spot_lights[i].color * att;
     }
+#endif
 
     // a lit lamp glows with its cell's glow colour
     vec3 emissive = material.emissive_factor + vec3(lamp_on);
