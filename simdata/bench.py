@@ -3,20 +3,102 @@
 from __future__ import annotations
 
 import json
+import math
+import os
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 from simdata.camera import Camera
 from simdata.dataset import EpisodeWriter
 from simdata.dataset.record import annotate
+from simdata.dataset.tasks import init_worker
 from simdata.render.weather import lighting, preset
 from simdata.town.build import build_town, plan_towns
 from simdata.world.kinds import load_world, open_traffic
 
 STAGES = ("sim", "scene", "labels_depth", "rgb", "antialias", "weather", "annotate", "png")
+# the bench's scene must be busy: actors counted within this distance of the camera
+CROWD_RADIUS_M = 150.0
+_BARRIER = None  # a worker process's start line (set by _init_worker)
+
+
+def _crowd(snap, eye) -> tuple[int, int]:
+    """Vehicles (the ego aside) and pedestrians within CROWD_RADIUS_M of the camera."""
+    ego = snap.ego.id if snap.ego is not None else None
+
+    def near(x: float, y: float) -> bool:
+        return math.hypot(x - eye[0], y - eye[1]) <= CROWD_RADIUS_M
+
+    vehicles = sum(1 for v in snap.vehicles if v.id != ego and near(v.center[0], v.center[1]))
+    return vehicles, sum(1 for p in snap.persons if near(p.position[0], p.position[1]))
+
+
+def _loop(
+    town_dir: str,
+    size: tuple[int, int],
+    frames: int,
+    weather: str,
+    warmup_frames: int,
+    antialias: str,
+    seed: int,
+) -> dict[str, Any]:
+    """One loop of sim step + render + annotation + PNG writing, as `simdata record` runs
+    it: each timed frame's seconds per stage, the timed frames' wall-clock seconds, and the
+    crowd around the camera on a few frames."""
+    from simdata.render.renderer import Renderer  # noqa: PLC0415 - OpenGL when a bench runs
+
+    world, atlas, info = load_world(Path(town_dir))
+    camera = Camera(*size)
+    light = lighting(preset(weather))
+    per_frame: dict[str, list[float]] = {stage: [] for stage in STAGES}
+    crowd: list[tuple[int, int]] = []
+    counted = set(range(0, frames, max(1, frames // 10)))
+    with (
+        tempfile.TemporaryDirectory(prefix="simdata-bench-") as tmp,
+        open_traffic(Path(town_dir), info, seed, 0.1, 60.0) as sim,
+        Renderer(world, atlas, camera, antialias=antialias) as renderer,
+        EpisodeWriter(Path(tmp) / "episode") as writer,
+    ):
+        sim.add_ego()
+        start = 0.0
+        for index in range(frames + warmup_frames):
+            if index == warmup_frames:
+                if _BARRIER is not None:
+                    _BARRIER.wait()  # every worker times the same stretch of wall-clock time
+                start = time.perf_counter()
+            t0 = time.perf_counter()
+            snap = sim.step()
+            t1 = time.perf_counter()
+            timings: dict[str, float] = {}
+            e = snap.ego
+            pose = camera.pose(e.center[0], e.center[1], e.yaw_rad)
+            frame = renderer.render(snap, pose, light, timings=timings)
+            t2 = time.perf_counter()
+            meta = {"actors": annotate(frame, camera, pose)}
+            t3 = time.perf_counter()
+            writer.add_frame(frame.rgb, frame.labels, frame.depth, meta, instances=frame.instances)
+            t4 = time.perf_counter()
+            if index >= warmup_frames:
+                per_frame["sim"].append(t1 - t0)
+                for stage in ("scene", "labels_depth", "rgb", "antialias", "weather"):
+                    per_frame[stage].append(timings[stage])
+                per_frame["annotate"].append(t3 - t2)
+                per_frame["png"].append(t4 - t3)
+                if index - warmup_frames in counted:
+                    crowd.append(_crowd(snap, pose[:2, 3]))
+        wall = time.perf_counter() - start
+    return {"per_frame": per_frame, "wall_s": wall, "crowd": crowd, "style": info.style}
+
+
+def _init_worker(threads: int, barrier) -> None:
+    global _BARRIER
+    init_worker(threads, None)
+    _BARRIER = barrier
 
 
 def run_bench(
@@ -26,78 +108,94 @@ def run_bench(
     weather: str = "ClearNoon",
     warmup_frames: int = 5,
     antialias: str = "fxaa",
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Time `frames` frames of sim step + render + annotation (+ PNG writing, reported
-    apart), as `simdata record` makes them. Returns the figures."""
+    apart), as `simdata record` makes them. Returns the figures.
+
+    `workers` > 1 runs that many loops at once, each in its own process with its share of
+    the cores for llvmpipe, as `simdata generate` records episodes, and adds what they make
+    together: the machine's frame rate."""
     from simdata.render.compat import select_platform  # noqa: PLC0415 - OpenGL when a bench runs
-    from simdata.render.renderer import Renderer  # noqa: PLC0415 - OpenGL when a bench runs
 
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    platform = select_platform()
     with tempfile.TemporaryDirectory(prefix="simdata-bench-") as tmp:
-        tmp = Path(tmp)
         if town_dir is None:
             spec = plan_towns(1, seed=0)[0]  # town01: the downtown grid, the busiest style
-            build_town(spec, tmp)
-            town_dir = tmp / spec.id
-        world, atlas, info = load_world(town_dir)
-        camera = Camera(*size)
-        light = lighting(preset(weather))
-        per_frame: dict[str, list[float]] = {stage: [] for stage in STAGES}
-        with (
-            open_traffic(Path(town_dir), info, 1, 0.1, 60.0) as sim,
-            Renderer(world, atlas, camera, antialias=antialias) as renderer,
-            EpisodeWriter(tmp / "episode") as writer,
-        ):
-            sim.add_ego()
-            for index in range(frames + warmup_frames):
-                t0 = time.perf_counter()
-                snap = sim.step()
-                t1 = time.perf_counter()
-                timings: dict[str, float] = {}
-                e = snap.ego
-                pose = camera.pose(e.center[0], e.center[1], e.yaw_rad)
-                frame = renderer.render(snap, pose, light, timings=timings)
-                t2 = time.perf_counter()
-                meta = {"actors": annotate(frame, camera, pose)}
-                t3 = time.perf_counter()
-                writer.add_frame(frame.rgb, frame.labels, frame.depth, meta, instances=frame.instances)
-                t4 = time.perf_counter()
-                if index >= warmup_frames:
-                    per_frame["sim"].append(t1 - t0)
-                    for stage in ("scene", "labels_depth", "rgb", "antialias", "weather"):
-                        per_frame[stage].append(timings[stage])
-                    per_frame["annotate"].append(t3 - t2)
-                    per_frame["png"].append(t4 - t3)
-        loop = [sum(per_frame[s][i] for s in STAGES if s != "png") for i in range(frames)]
-    ms = {stage: round(1000 * statistics.median(v), 2) for stage, v in per_frame.items()}
-    return {
+            build_town(spec, Path(tmp))
+            town_dir = Path(tmp) / spec.id
+        args = (str(town_dir), size, frames, weather, warmup_frames, antialias)
+        if workers == 1:
+            loops = [_loop(*args, seed=1)]
+        else:
+            ctx = get_context("spawn")  # a fresh interpreter per loop: no forked GL or SUMO state
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            with ProcessPoolExecutor(
+                workers, mp_context=ctx, initializer=_init_worker, initargs=(threads, ctx.Barrier(workers))
+            ) as pool:
+                # each loop its own ego seed, as episodes differ
+                loops = [f.result() for f in [pool.submit(_loop, *args, seed=1 + w) for w in range(workers)]]
+    per_frame = {stage: [v for loop in loops for v in loop["per_frame"][stage]] for stage in STAGES}
+
+    def loop_s(loop: dict[str, Any]) -> list[float]:
+        return [sum(loop["per_frame"][s][i] for s in STAGES if s != "png") for i in range(frames)]
+
+    def with_png_s(loop: dict[str, Any]) -> list[float]:
+        return [a + b for a, b in zip(loop_s(loop), loop["per_frame"]["png"])]
+
+    crowd = [c for loop in loops for c in loop["crowd"]]
+    result: dict[str, Any] = {
         "size": f"{size[0]}x{size[1]}",
         "frames": frames,
-        "platform": select_platform(),
-        "town": info.style,
+        "workers": workers,
+        "platform": platform,
+        "town": loops[0]["style"],
         "weather": weather,
         "antialias": antialias,
-        "median_ms": ms,
-        "fps_sim_render": round(1.0 / statistics.median(loop), 1),
-        "fps_with_png": round(1.0 / statistics.median([a + b for a, b in zip(loop, per_frame["png"])]), 1),
-        "fps_mean_sim_render": round(frames / sum(loop), 1),
+        "median_ms": {stage: round(1000 * statistics.median(v), 2) for stage, v in per_frame.items()},
+        # per loop (with workers > 1: the median of the loops, each measured beside the others)
+        "fps_sim_render": round(statistics.median(1.0 / statistics.median(loop_s(lp)) for lp in loops), 1),
+        "fps_with_png": round(statistics.median(1.0 / statistics.median(with_png_s(lp)) for lp in loops), 1),
+        "fps_mean_sim_render": round(statistics.median(frames / sum(loop_s(lp)) for lp in loops), 1),
+        "vehicles_within_150m": int(statistics.median(v for v, _ in crowd)),
+        "pedestrians_within_150m": int(statistics.median(p for _, p in crowd)),
     }
+    if workers > 1:
+        # what the machine makes: each loop's median-frame rate, summed; and the frames of all
+        # loops over the slowest loop's wall-clock time, PNGs and all
+        result["fps_all_sim_render"] = round(sum(1.0 / statistics.median(loop_s(lp)) for lp in loops), 1)
+        result["fps_all_wall"] = round(workers * frames / max(lp["wall_s"] for lp in loops), 1)
+    return result
 
 
 def format_report(result: dict[str, Any]) -> str:
+    workers = result.get("workers", 1)
     lines = [
         f"simdata bench {result['size']}, {result['frames']} frames, {result['platform']}, "
         f"town {result['town']}, {result['weather']}, "
         f"anti-aliasing {result.get('antialias', 'none')}"
+        + (f", {workers} loops at once" if workers > 1 else "")
     ]
+    if "vehicles_within_150m" in result:
+        lines.append(
+            f"  within 150 m  {result['vehicles_within_150m']} vehicles, "
+            f"{result['pedestrians_within_150m']} pedestrians (median frame)"
+        )
     for stage, value in result["median_ms"].items():
         lines.append(f"  {stage:13s} {value:8.2f} ms")
+    per = "per loop " if workers > 1 else ""
     lines.append(
-        f"  sim+render   {result['fps_sim_render']:8.1f} frames/s (median frame; mean "
+        f"  sim+render   {result['fps_sim_render']:8.1f} frames/s {per}(median frame; mean "
         f"{result['fps_mean_sim_render']})"
     )
-    lines.append(f"  with PNGs    {result['fps_with_png']:8.1f} frames/s")
+    lines.append(f"  with PNGs    {result['fps_with_png']:8.1f} frames/s {per}".rstrip())
+    if workers > 1:
+        lines.append(f"  all loops    {result['fps_all_sim_render']:8.1f} frames/s sim+render (median frame)")
+        lines.append(f"  all loops    {result['fps_all_wall']:8.1f} frames/s wall clock, with PNGs")
     lines.append(json.dumps(result, sort_keys=True))
     return "\n".join(lines)
 

@@ -235,6 +235,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         town_dir=Path(args.town) if args.town else None,
         weather=args.weather,
         antialias=args.antialias,
+        workers=args.workers,
     )
     print(format_report(result))
     return 0
@@ -471,6 +472,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=ANTIALIAS_MODES,
         default="fxaa",
         help="anti-aliasing of RGB, as `simdata record --antialias` (default fxaa)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        metavar="W",
+        help="loops at once, one process each, as `simdata generate --workers W` records "
+        "episodes; adds the frames/s of them all (the machine's rate)",
     )
     p.add_argument(
         "--env",
