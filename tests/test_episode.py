@@ -186,3 +186,30 @@ def test_each_style_shows_its_character(towns_dir, tmp_path):
     assert share["downtown"]["Building"] > 2 * share["suburb"]["Building"]
     assert green["suburb"] == max(green.values())
     assert share["boulevard"]["Road"] > share["oldtown"]["Road"]
+
+
+@pytest.mark.parametrize(
+    ("kind", "dtype", "shape"),
+    [
+        ("photo", np.uint8, (32, 64, 3)),
+        ("flat", np.uint8, (32, 64)),
+        ("flat", np.uint16, (32, 64)),
+        ("smooth", np.uint16, (32, 64)),
+        (None, np.uint8, (32, 64, 3)),
+    ],
+)
+def test_every_png_kind_reads_back_exactly(kind, dtype, shape, tmp_path):
+    from simdata.dataset.format import write_png
+
+    image = np.random.default_rng(0).integers(0, np.iinfo(dtype).max, size=shape, dtype=dtype)
+    image[:, : shape[1] // 2] = image[0, 0]  # flat half, noisy half
+    write_png(tmp_path / "x.png", image, kind)
+    back = read_png(tmp_path / "x.png")
+    assert back.dtype == dtype and np.array_equal(back, image)
+
+
+def test_an_unknown_png_kind_is_named(tmp_path):
+    from simdata.dataset.format import write_png
+
+    with pytest.raises(ValueError, match="unknown PNG kind 'jpeg'; valid: photo, flat, smooth"):
+        write_png(tmp_path / "x.png", np.zeros((4, 4), np.uint8), "jpeg")

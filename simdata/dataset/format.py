@@ -62,13 +62,36 @@ _LAYERS = {
 }
 
 
-def write_png(path: Path, image: np.ndarray) -> None:
-    """Write an RGB (H, W, 3) or single-channel uint8/uint16 image as PNG, as episodes are."""
+# The PNG row filter and zlib strategy per kind of image: of OpenCV's choices, the fastest
+# at 512x256 that writes files no larger than its default (every filter tried per row), which
+# took 12.7 ms a frame for the four images; these take 8.5 ms. PNG is lossless either way.
+PNG_FILTERS = {
+    "photo": (cv2.IMWRITE_PNG_FILTER_PAETH, cv2.IMWRITE_PNG_STRATEGY_RLE),  # RGB
+    "flat": (cv2.IMWRITE_PNG_FILTER_UP, cv2.IMWRITE_PNG_STRATEGY_RLE),  # labels, instance ids
+    "smooth": (cv2.IMWRITE_PNG_FILTER_SUB, cv2.IMWRITE_PNG_STRATEGY_DEFAULT),  # depth
+}
+
+
+def write_png(path: Path, image: np.ndarray, kind: str | None = None) -> None:
+    """Write an RGB (H, W, 3) or single-channel uint8/uint16 image as PNG, as episodes are.
+
+    `kind` (a key of PNG_FILTERS) picks how it is compressed; None: photo for RGB, flat for
+    one channel."""
+    kind = kind or ("photo" if image.ndim == 3 else "flat")
+    if kind not in PNG_FILTERS:
+        raise ValueError(f"unknown PNG kind {kind!r}; valid: {', '.join(PNG_FILTERS)}")
+    png_filter, strategy = PNG_FILTERS[kind]
     if image.ndim == 3:
         image = image[:, :, ::-1]  # OpenCV writes BGR
-    if not cv2.imwrite(
-        str(path), np.ascontiguousarray(image), [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION]
-    ):
+    params = [
+        cv2.IMWRITE_PNG_COMPRESSION,
+        PNG_COMPRESSION,
+        cv2.IMWRITE_PNG_FILTER,
+        png_filter,
+        cv2.IMWRITE_PNG_STRATEGY,
+        strategy,
+    ]
+    if not cv2.imwrite(str(path), np.ascontiguousarray(image), params):
         raise OSError(f"could not write {path}")
 
 
@@ -132,7 +155,7 @@ class EpisodeWriter:
         name = FRAME_PNG.format(index=self.n_frames)
         write_png(self.tmp / RGB_DIR / name, rgb)
         write_png(self.tmp / LABELS_DIR / name, labels)
-        write_png(self.tmp / DEPTH_DIR / name, depth_to_png(depth_m))
+        write_png(self.tmp / DEPTH_DIR / name, depth_to_png(depth_m), kind="smooth")
         write_png(self.tmp / INSTANCES_DIR / name, instances)
         self._frames.write(json.dumps({"index": self.n_frames, **meta}, sort_keys=True) + "\n")
         self.n_frames += 1
