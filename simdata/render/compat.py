@@ -289,9 +289,31 @@ def hook(inner, renderer, *, shader_dir: str, shadow_half_m: float) -> None:
     # Depth pre-pass for free: the label pass runs first, and the colour pass keeps its
     # depth and tests with <=, so each pixel runs the costly shader once, not once per layer.
     forward = inner._forward_pass
+    # pyrender binds every light's uniforms again for every primitive it draws (at night,
+    # eleven lights: 11 ms a frame). A program keeps its uniforms, so in one pass each
+    # program needs them once; only the sun's shadow map is bound again each time, as
+    # texture units are handed out anew for every primitive.
+    bind_lighting = inner._bind_lighting
+    lit_programs: set[int] = set()
+
+    def bind_lighting_once(scene, program, node, flags):
+        few = (
+            len(scene.directional_light_nodes) <= 1
+            and len(scene.point_light_nodes) <= prenderer.MAX_N_LIGHTS
+            and len(scene.spot_light_nodes) <= prenderer.MAX_N_LIGHTS
+        )
+        if id(program) not in lit_programs or not few:  # more: pyrender picks lights per node
+            lit_programs.add(id(program))
+            bind_lighting(scene, program, node, flags)
+        elif flags & pr.RenderFlags.SHADOWS_DIRECTIONAL:
+            (sun,) = scene.directional_light_nodes
+            inner._bind_texture(sun.light.shadow_texture, "directional_lights[0].shadow_map", program)
+
+    inner._bind_lighting = bind_lighting_once
 
     def forward_pass(scene, flags, seg_node_map=None):
         renderer._reuse_depth = renderer._labels_drawn and not flags & pr.RenderFlags.SEG
+        lit_programs.clear()
         try:
             return forward(scene, flags, seg_node_map=seg_node_map)
         finally:
