@@ -92,6 +92,7 @@ paper: setup
 
 bench: setup
 	$(BIN)/simdata bench --size 512x256 --frames 100
+	$(BIN)/simdata bench --size 512x256 --frames 100 --workers 2
 	$(BIN)/simdata bench --size 1024x512 --frames 100
 	$(BIN)/driveguard bench --size 512x256
 	$(BIN)/driveguard bench --train --data $(DATA)
