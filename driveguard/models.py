@@ -106,6 +106,72 @@ class STAE(SCAE):
 
 MODELS: dict[str, type[AE]] = {"ae": AE, "scae": SCAE, "stae": STAE}
 
+# A 3x3 tap at offset -1, 0, +1 of a nearest x2 upsampled map reads this offset of the
+# low-resolution map, for an output row (or column) of parity 0 and of parity 1.
+_PHASE_OFFSETS = ((-1, 0, 0), (0, 0, 1))
+
+
+class PhaseTail(nn.Module):
+    """The last decoder layer and the head, sigmoid(head(dec4(z))), computed at z's resolution.
+
+    dec4 upsamples z x2 (nearest), then runs a depthwise 3x3. Each of the four output pixels
+    that one input pixel becomes (its phase: row and column parity) sees that input through a
+    fixed 3x3 kernel of its own, the sum of the original taps that land on each input pixel.
+    So the depthwise, pointwise (BatchNorm folded in), ReLU and head convolutions run once per
+    phase at half the output's resolution, and one pixel shuffle interleaves the four RGB
+    results: the same function, without the full-resolution upsampled and depthwise maps that
+    cost ONNX Runtime most of a frame (a layout change around a concatenation, a resize).
+    """
+
+    def __init__(self, layer: SeparableConv, head: nn.Conv2d) -> None:
+        super().__init__()
+        norm = layer.norm
+        scale = (norm.weight / torch.sqrt(norm.running_var + norm.eps)).detach()
+        weight = layer.depthwise.weight.detach()
+        chs = layer.depthwise.in_channels
+        self.depthwise = nn.ModuleList()
+        for rows in _PHASE_OFFSETS:
+            for cols in _PHASE_OFFSETS:
+                kernel = torch.zeros_like(weight)
+                for ky, dy in enumerate(rows):
+                    for kx, dx in enumerate(cols):
+                        kernel[:, :, dy + 1, dx + 1] += weight[:, :, ky, kx]
+                conv = nn.Conv2d(chs, chs, 3, padding=1, groups=chs, bias=False)
+                conv.weight.data.copy_(kernel)
+                self.depthwise.append(conv)
+        self.pointwise = nn.Conv2d(chs, layer.pointwise.out_channels, 1)
+        self.pointwise.weight.data.copy_(layer.pointwise.weight.detach() * scale[:, None, None, None])
+        self.pointwise.bias.data.copy_((norm.bias - norm.running_mean * scale).detach())
+        self.head = head
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        phases = [self.head(F.relu(self.pointwise(dw(z)))) for dw in self.depthwise]
+        # (B, 3, 4, h, w) -> (B, 12, h, w), channel-major as pixel_shuffle reads it
+        return torch.sigmoid(F.pixel_shuffle(torch.stack(phases, dim=2).flatten(1, 2), 2))
+
+
+class InferenceGraph(nn.Module):
+    """An eval-mode restorer rewritten for inference engines: the same outputs (to float
+    rounding), with its last layer and head as a PhaseTail. `driveguard export` writes this."""
+
+    def __init__(self, model: AE) -> None:
+        super().__init__()
+        self.model = model.eval()
+        self.temporal = model.temporal
+        self.tail = PhaseTail(model.dec4.conv, model.head).to(model.head.weight.device)
+
+    def forward(self, x: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:
+        m = self.model
+        e1 = m.enc1(x)
+        e2 = m.enc2(e1)
+        if m.temporal:
+            e2 = torch.cat([e2, m.prev2(m.prev1(previous))], dim=1)
+        e3 = m.enc3(e2)
+        d = m.dec1(m.enc4(e3))
+        d = m.dec2(torch.cat([d, e3], dim=1) if m.skips else d)
+        d = m.dec3(d)
+        return self.tail(torch.cat([d, e1], dim=1) if m.skips else d)
+
 
 def get_model(name: str, **config) -> AE:
     """Build a model by name: ae, scae or stae."""

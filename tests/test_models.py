@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from driveguard.losses import SSIM_WEIGHT, get_loss, ssim, ssim_mse_loss
-from driveguard.models import MODELS, count_parameters, get_model, multiply_adds
+from driveguard.models import MODELS, InferenceGraph, count_parameters, get_model, multiply_adds
 
 
 @pytest.mark.parametrize("name", MODELS)
@@ -82,3 +82,28 @@ def test_unknown_names_list_the_valid_ones(name, message):
 def test_inputs_not_divisible_by_16_are_refused():
     with pytest.raises(ValueError, match="divisible by 16"):
         get_model("ae")(torch.rand(1, 3, 30, 64))
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_the_inference_graph_is_the_same_function(name):
+    torch.manual_seed(0)
+    model = get_model(name)
+    with torch.no_grad():  # BatchNorm statistics and affine parameters far from their defaults
+        for norm in (m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+            norm.running_mean.uniform_(-0.3, 0.3)
+            norm.running_var.uniform_(0.4, 2.5)
+            norm.weight.uniform_(0.5, 1.5)
+            norm.bias.uniform_(-0.2, 0.2)
+    model.eval()
+    graph = InferenceGraph(model)
+    for h, w in ((32, 64), (48, 96)):
+        x, p = torch.rand(2, 3, h, w), torch.rand(2, 3, h, w)
+        prev = p if model.temporal else None
+        with torch.no_grad():
+            expected, got = model(x, prev), graph(x, prev)
+        assert got.shape == expected.shape
+        assert (got - expected).abs().max() < 1e-5
+        # and the frame's corners, where the upsampled map's zero padding must be matched
+        assert (
+            got[..., [0, -1], :][..., [0, -1]] - expected[..., [0, -1], :][..., [0, -1]]
+        ).abs().max() < 1e-5
