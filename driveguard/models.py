@@ -80,6 +80,10 @@ class AE(nn.Module):
             raise ValueError(f"{type(self).__name__} needs the previous frame")
         if not self.temporal and previous is not None:
             raise ValueError(f"{type(self).__name__} does not take a previous frame")
+        return torch.sigmoid(self.head(self.dec4(self.features(x, previous))))
+
+    def features(self, x: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:
+        """Everything before the last decoder layer: its input, at half the frame's resolution."""
         e1 = self.enc1(x)
         e2 = self.enc2(e1)
         if self.temporal:
@@ -88,8 +92,7 @@ class AE(nn.Module):
         d = self.dec1(self.enc4(e3))
         d = self.dec2(torch.cat([d, e3], dim=1) if self.skips else d)
         d = self.dec3(d)
-        d = self.dec4(torch.cat([d, e1], dim=1) if self.skips else d)
-        return torch.sigmoid(self.head(d))
+        return torch.cat([d, e1], dim=1) if self.skips else d
 
 
 class SCAE(AE):
@@ -161,16 +164,7 @@ class InferenceGraph(nn.Module):
         self.tail = PhaseTail(model.dec4.conv, model.head).to(model.head.weight.device)
 
     def forward(self, x: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:
-        m = self.model
-        e1 = m.enc1(x)
-        e2 = m.enc2(e1)
-        if m.temporal:
-            e2 = torch.cat([e2, m.prev2(m.prev1(previous))], dim=1)
-        e3 = m.enc3(e2)
-        d = m.dec1(m.enc4(e3))
-        d = m.dec2(torch.cat([d, e3], dim=1) if m.skips else d)
-        d = m.dec3(d)
-        return self.tail(torch.cat([d, e1], dim=1) if m.skips else d)
+        return self.tail(self.model.features(x, previous))
 
 
 def get_model(name: str, **config) -> AE:

@@ -141,12 +141,12 @@ def run_bench(
                 loops = [f.result() for f in [pool.submit(_loop, *args, seed=1 + w) for w in range(workers)]]
     per_frame = {stage: [v for loop in loops for v in loop["per_frame"][stage]] for stage in STAGES}
 
-    def loop_s(loop: dict[str, Any]) -> list[float]:
-        return [sum(loop["per_frame"][s][i] for s in STAGES if s != "png") for i in range(frames)]
-
-    def with_png_s(loop: dict[str, Any]) -> list[float]:
-        return [a + b for a, b in zip(loop_s(loop), loop["per_frame"]["png"])]
-
+    # per loop: each frame's seconds of sim+render, and with its PNGs
+    loop_s = [
+        [sum(lp["per_frame"][s][i] for s in STAGES if s != "png") for i in range(frames)] for lp in loops
+    ]
+    png_s = [[a + b for a, b in zip(ls, lp["per_frame"]["png"])] for ls, lp in zip(loop_s, loops)]
+    rates = [1.0 / statistics.median(ls) for ls in loop_s]
     crowd = [c for loop in loops for c in loop["crowd"]]
     result: dict[str, Any] = {
         "size": f"{size[0]}x{size[1]}",
@@ -158,16 +158,16 @@ def run_bench(
         "antialias": antialias,
         "median_ms": {stage: round(1000 * statistics.median(v), 2) for stage, v in per_frame.items()},
         # per loop (with workers > 1: the median of the loops, each measured beside the others)
-        "fps_sim_render": round(statistics.median(1.0 / statistics.median(loop_s(lp)) for lp in loops), 1),
-        "fps_with_png": round(statistics.median(1.0 / statistics.median(with_png_s(lp)) for lp in loops), 1),
-        "fps_mean_sim_render": round(statistics.median(frames / sum(loop_s(lp)) for lp in loops), 1),
+        "fps_sim_render": round(statistics.median(rates), 1),
+        "fps_with_png": round(statistics.median(1.0 / statistics.median(ps) for ps in png_s), 1),
+        "fps_mean_sim_render": round(statistics.median(frames / sum(ls) for ls in loop_s), 1),
         "vehicles_within_150m": int(statistics.median(v for v, _ in crowd)),
         "pedestrians_within_150m": int(statistics.median(p for _, p in crowd)),
     }
     if workers > 1:
         # what the machine makes: each loop's median-frame rate, summed; and the frames of all
         # loops over the slowest loop's wall-clock time, PNGs and all
-        result["fps_all_sim_render"] = round(sum(1.0 / statistics.median(loop_s(lp)) for lp in loops), 1)
+        result["fps_all_sim_render"] = round(sum(rates), 1)
         result["fps_all_wall"] = round(workers * frames / max(lp["wall_s"] for lp in loops), 1)
     return result
 

@@ -295,18 +295,16 @@ def hook(inner, renderer, *, shader_dir: str, shadow_half_m: float) -> None:
     # texture units are handed out anew for every primitive.
     bind_lighting = inner._bind_lighting
     lit_programs: set[int] = set()
+    # the pass's sun when each program's lights may be bound once, else None: with more
+    # lights than the shader holds, pyrender picks the nearest per node
+    pass_sun: list = [None]
 
     def bind_lighting_once(scene, program, node, flags):
-        few = (
-            len(scene.directional_light_nodes) <= 1
-            and len(scene.point_light_nodes) <= prenderer.MAX_N_LIGHTS
-            and len(scene.spot_light_nodes) <= prenderer.MAX_N_LIGHTS
-        )
-        if id(program) not in lit_programs or not few:  # more: pyrender picks lights per node
+        sun = pass_sun[0]
+        if sun is None or id(program) not in lit_programs:
             lit_programs.add(id(program))
             bind_lighting(scene, program, node, flags)
         elif flags & pr.RenderFlags.SHADOWS_DIRECTIONAL:
-            (sun,) = scene.directional_light_nodes
             inner._bind_texture(sun.light.shadow_texture, "directional_lights[0].shadow_map", program)
 
     inner._bind_lighting = bind_lighting_once
@@ -314,6 +312,13 @@ def hook(inner, renderer, *, shader_dir: str, shadow_half_m: float) -> None:
     def forward_pass(scene, flags, seg_node_map=None):
         renderer._reuse_depth = renderer._labels_drawn and not flags & pr.RenderFlags.SEG
         lit_programs.clear()
+        suns = scene.directional_light_nodes
+        few = (
+            len(suns) == 1
+            and len(scene.point_light_nodes) <= prenderer.MAX_N_LIGHTS
+            and len(scene.spot_light_nodes) <= prenderer.MAX_N_LIGHTS
+        )
+        pass_sun[0] = suns[0] if few else None
         try:
             return forward(scene, flags, seg_node_map=seg_node_map)
         finally:
