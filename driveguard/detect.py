@@ -1,16 +1,25 @@
 """Attack detection: a small model that tells an attacked frame from a clean one.
 
 The paper leaves detection to future work. This detector gives each frame P(attacked) and
-an estimated level (0-4). It is fully convolutional: a 4x4 convolution at stride 4 reads
-every pixel once (16 learned filters over each 4x4 patch, so single noisy pixels and
-one-pixel lines reach it), two stride-2 3x3 convolutions (32 channels) follow, and global
-average, max and min pooling (lines are local peaks, a blank region a flat patch) feed two
-linear heads. About 20 M multiply-adds at 512x256.
+an estimated level (0-4). It reads the frame and a map of the pixels that are exactly
+black or exactly white in every channel: a dead region or a stuck line shows such values,
+and no clean frame this project renders holds one (sampled over every split), while the
+dark windows of a town at night, which a black blank region resembles, are above black. It
+is fully convolutional: a 4x4 convolution at stride 4 reads every pixel once (16 learned
+filters over each 4x4 patch, so single noisy pixels and one-pixel lines reach it), two
+stride-2 3x3 convolutions (32 channels) and one 3x3 convolution at stride 1 follow, and
+global average, max and min pooling (lines are local peaks, a blank region a flat patch)
+feed two linear heads. About 27 M multiply-adds at 512x256.
+
+On footage whose clean frames do saturate (a real camera's highlights, crushed blacks at
+night), the map is no longer a sure sign: a detector for such a camera should be trained on
+its frames, to learn how much saturation is ordinary.
 
 `driveguard train-detect` trains it on the train towns with the restorers' own sampling
-(one clean frame in four, else levels 1-4 under the attack profile); `driveguard eval
---detector RUN` reports its AUROC clean-vs-level for every level and kind of attack, and a
-gated row: a restorer applied only to the frames the detector flags.
+(one clean frame in four, else levels 1-4 under the attack profile, or one kind of attack
+alone for half of the attacked frames); `driveguard eval --detector RUN` reports its AUROC
+clean-vs-level for every level and kind of attack, and a gated row: a restorer applied
+only to the frames the detector flags.
 """
 
 from __future__ import annotations
@@ -36,7 +45,7 @@ THRESHOLD = 0.5  # P(attacked) above which a frame counts as attacked
 class Detector(nn.Module):
     """(B, 3, H, W) in [0, 1] -> (B,) logit of "attacked" and (B, 5) level logits."""
 
-    arch = "detector-v1"
+    arch = "detector-v2"
     threshold = THRESHOLD  # the flagging threshold; a trained one comes from its checkpoint
 
     def __init__(self, width: int = 32) -> None:
@@ -46,15 +55,32 @@ class Detector(nn.Module):
             pad = (kernel - 1) // 2 if stride < kernel else 0
             return [nn.Conv2d(cin, cout, kernel, stride, pad, bias=False), nn.BatchNorm2d(cout), nn.ReLU()]
 
-        # 4x4 patches at stride 4 (each pixel read once), then two stride-2 3x3 convolutions
+        # the frame and a map of its pixels at the range's ends, exactly black or white in
+        # every channel (a dead region, a stuck line: never in a rendered clean frame);
+        # 4x4 patches at stride 4 (each pixel read once), two stride-2 3x3 convolutions,
+        # and a 3x3 one that joins neighbouring cells (a line or an edge 50 px long)
         self.features = nn.Sequential(
-            *block(3, 16, 4, 4), *block(16, width, 3, 2), *block(width, width, 3, 2)
+            *block(4, 16, 4, 4),
+            *block(16, width, 3, 2),
+            *block(width, width, 3, 2),
+            *block(width, width, 3, 1),
         )
         self.attacked = nn.Linear(3 * width, 1)
         self.level = nn.Linear(3 * width, len(LEVELS))
 
+    @staticmethod
+    def inputs(x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, 4, H, W): the frame centred on 0, and 1 where a pixel is
+        exactly black or exactly white in all three channels, else 0."""
+        out = x.new_empty((x.shape[0], 4, *x.shape[2:]))
+        torch.sub(x, 0.5, out=out[:, :3])
+        # on [0, 1] the channels sum to 0 only where all are 0, and to 3 only where all are 1
+        total = x.sum(dim=1, keepdim=True)
+        torch.logical_or(total <= 0, total >= 3, out=out[:, 3:])
+        return out
+
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        f = self.features(x - 0.5)
+        f = self.features(self.inputs(x))
         pooled = torch.cat([f.mean(dim=(2, 3)), f.amax(dim=(2, 3)), f.amin(dim=(2, 3))], dim=1)
         return self.attacked(pooled)[:, 0], self.level(pooled)
 
@@ -102,7 +128,7 @@ def _validate(model: Detector, cfg: DetectConfig, device: torch.device) -> dict[
     return {"val_auroc": auroc(np.array(scores[0]), attacked), "val_level_accuracy": hits / max(total, 1)}
 
 
-SINGLE_KIND_SHARE = 0.3  # of attacked training frames: one kind of attack alone (see attack_kinds)
+SINGLE_KIND_SHARE = 0.5  # of attacked training frames: one kind of attack alone (see attack_kinds)
 
 
 def _batch(cleans: list[torch.Tensor], cfg: DetectConfig, step: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -220,10 +246,15 @@ def train_detector(cfg: DetectConfig, *, progress: bool = True) -> dict[str, Any
 def load_detector(run: str | Path, device: torch.device | str = "cpu") -> Detector:
     path = checkpoint.find(Path(run), "detector checkpoint", "train one with `driveguard train-detect`")
     ckpt = checkpoint.load(path, device)
-    if ckpt.get("model_name") != "detector" or ckpt.get("arch") != Detector.arch:
+    if ckpt.get("model_name") != "detector":
         raise checkpoint.CheckpointError(
             f"{path} is not a detector checkpoint (model {ckpt.get('model_name')!r}); "
             "train one with `driveguard train-detect`"
+        )
+    if ckpt.get("arch") != Detector.arch:
+        raise checkpoint.CheckpointError(
+            f"{path} holds an older detector ({ckpt.get('arch')}, before {Detector.arch}); delete "
+            f"{Path(run)} and train a new one with `driveguard train-detect` (make eval does)"
         )
     model = Detector().to(device)
     model.load_state_dict(ckpt["model"])

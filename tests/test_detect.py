@@ -88,3 +88,24 @@ def test_a_restorer_checkpoint_is_not_a_detector(detector_run, capsys):
 def test_the_detector_runs_at_any_frame_size():
     logit, levels = Detector().eval()(torch.rand(2, 3, 40, 72))
     assert logit.shape == (2,) and levels.shape == (2, 5)
+
+
+def test_the_detector_sees_exactly_black_or_white_pixels_and_no_others():
+    frame = torch.full((1, 3, 8, 8), 0.02)
+    frame[..., 0, :2] = 0.0  # exactly black
+    frame[..., 1, :2] = 1.0  # exactly white
+    frame[:, 0, 2, :2] = 0.0  # black in one channel only: a colour, not a dead pixel
+    frame[..., 3, :2] = 0.999  # nearly white
+    ends = Detector.inputs(frame)[0, 3]
+    assert ends[0, :2].eq(1).all() and ends[1, :2].eq(1).all()
+    assert ends.sum() == 4 and torch.allclose(Detector.inputs(frame)[0, :3], frame[0] - 0.5)
+
+
+def test_an_older_detector_is_named_with_the_fix(detector_run):
+    root, _, _ = detector_run
+    ckpt = checkpoint.load(root / "det" / "last.pt")
+    old = root / "old-det"
+    old.mkdir()
+    torch.save({**ckpt, "arch": "detector-v1"}, old / "last.pt")
+    with pytest.raises(checkpoint.CheckpointError, match=r"older detector \(detector-v1.*delete"):
+        load_detector(old)
