@@ -124,6 +124,7 @@ def _cmd_restore(args: argparse.Namespace) -> int:
         attacks=args.attacks,
         side_by_side=args.side_by_side,
         seg=args.seg,
+        detector=args.detector,
         seed=args.seed,
         device=args.device,
         progress=not args.quiet,
@@ -313,12 +314,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SEG_RUN",
         help="with --side-by-side: each panel above its segmentation (a train-seg run)",
     )
+    p.add_argument(
+        "--detector",
+        metavar="DETECT_RUN|FILE.onnx",
+        help="restore only the frames this attack detector flags (a train-detect run or its export)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of --attack")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (torch only)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_restore)
-    p = sub.add_parser("export", help="a restorer as ONNX (dynamic height and width), checked")
-    p.add_argument("--run", required=True, metavar="RUN_DIR", help="a `driveguard train` run")
+    p = sub.add_parser("export", help="a restorer or an attack detector as ONNX (dynamic sides), checked")
+    p.add_argument(
+        "--run", required=True, metavar="RUN_DIR", help="a `driveguard train` or `train-detect` run"
+    )
     p.add_argument("--out", required=True, metavar="FILE.onnx", help="the ONNX file to write")
     p.set_defaults(func=_cmd_export)
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")

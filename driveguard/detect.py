@@ -36,7 +36,7 @@ from torch.nn import functional as F
 from driveguard import checkpoint, seeds
 from driveguard.config import DetectConfig
 from driveguard.data import RestorationFrames
-from driveguard.degrade import ARTIFACTS, LEVELS, NOISES, Attack, get_profile, sample_attack
+from driveguard.degrade import ARTIFACTS, DEFAULT_PROFILE, LEVELS, NOISES, Attack, get_profile, sample_attack
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 
 THRESHOLD = 0.5  # P(attacked) above which a frame counts as attacked
@@ -47,6 +47,7 @@ class Detector(nn.Module):
 
     arch = "detector-v2"
     threshold = THRESHOLD  # the flagging threshold; a trained one comes from its checkpoint
+    attacks = DEFAULT_PROFILE  # the attack profile it was trained on; from its checkpoint too
 
     def __init__(self, width: int = 32) -> None:
         super().__init__()
@@ -69,20 +70,60 @@ class Detector(nn.Module):
         self.level = nn.Linear(3 * width, len(LEVELS))
 
     @staticmethod
-    def inputs(x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) -> (B, 4, H, W): the frame centred on 0, and 1 where a pixel is
-        exactly black or exactly white in all three channels, else 0."""
-        out = x.new_empty((x.shape[0], 4, *x.shape[2:]))
-        torch.sub(x, 0.5, out=out[:, :3])
-        # on [0, 1] the channels sum to 0 only where all are 0, and to 3 only where all are 1
-        total = x.sum(dim=1, keepdim=True)
-        torch.logical_or(total <= 0, total >= 3, out=out[:, 3:])
-        return out
+    def ends(x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, 1, H, W): 1 where a pixel is exactly black or exactly white in
+        all three channels, else 0."""
+        # on [0, 1] the channels sum to 0 only where all are 0, and to 3 only where all are 1.
+        # The sum is a product with ones: faster than a reduction over the channel axis in
+        # torch, and on ONNX Runtime 160 us against 700-800 us at 512x256 (its profiler, 2
+        # threads). No `out=` either, so that an ONNX export traces the whole function.
+        b, c, h, w = x.shape
+        total = torch.matmul(x.new_ones(1, c), x.reshape(b, c, h * w)).reshape(b, 1, h, w)
+        return torch.logical_or(total <= 0, total >= 3).to(x.dtype)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        f = self.features(self.inputs(x))
+    @classmethod
+    def inputs(cls, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, 4, H, W): the frame centred on 0, and its map of `ends`."""
+        return torch.cat([x - 0.5, cls.ends(x)], dim=1)
+
+    def heads(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Features (B, C, h, w) -> the attacked logit (B,) and the level logits (B, 5)."""
         pooled = torch.cat([f.mean(dim=(2, 3)), f.amax(dim=(2, 3)), f.amin(dim=(2, 3))], dim=1)
         return self.attacked(pooled)[:, 0], self.level(pooled)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.heads(self.features(self.inputs(x)))
+
+
+class DetectorGraph(nn.Module):
+    """An eval-mode detector rewritten for inference engines, as `driveguard export` writes it:
+    frames -> P(attacked) (B,) and the level logits (B, 5), the same function to float rounding.
+
+    The first convolution has no padding (4x4 at stride 4), so centring its input on 0 only
+    shifts each output channel by a constant: that shift and its BatchNorm fold into one bias,
+    and the convolution runs as one over the frame plus one over the map of `ends`, added. No
+    subtraction and no concatenation over the whole frame are left: 1.15x the frames/s on ONNX
+    Runtime at 512x256, batch 1."""
+
+    def __init__(self, model: Detector) -> None:
+        super().__init__()
+        self.model = model.eval()
+        conv, norm = model.features[0], model.features[1]
+        assert conv.padding == (0, 0) and conv.stride == conv.kernel_size, "the fold needs no padding"
+        scale = (norm.weight / torch.sqrt(norm.running_var + norm.eps)).detach()
+        weight = conv.weight.detach() * scale[:, None, None, None]
+        bias = (norm.bias - norm.running_mean * scale).detach() - 0.5 * weight[:, :3].sum(dim=(1, 2, 3))
+        self.frame = nn.Conv2d(3, conv.out_channels, conv.kernel_size, conv.stride)
+        self.frame.weight.data.copy_(weight[:, :3])
+        self.frame.bias.data.copy_(bias)
+        self.map = nn.Conv2d(1, conv.out_channels, conv.kernel_size, conv.stride, bias=False)
+        self.map.weight.data.copy_(weight[:, 3:])
+        self.rest = model.features[3:]  # after the first convolution, BatchNorm and ReLU
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        first = F.relu(self.frame(x) + self.map(Detector.ends(x)))
+        logit, levels = self.model.heads(self.rest(first))
+        return torch.sigmoid(logit), levels
 
 
 @torch.no_grad()
@@ -259,6 +300,7 @@ def load_detector(run: str | Path, device: torch.device | str = "cpu") -> Detect
     model = Detector().to(device)
     model.load_state_dict(ckpt["model"])
     model.threshold = float(ckpt.get("threshold", THRESHOLD))
+    model.attacks = str(ckpt.get("attacks", DEFAULT_PROFILE))
     return model.eval()
 
 

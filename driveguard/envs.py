@@ -4,7 +4,9 @@
   drawn per episode at reset (as a tampered camera would keep it), with fresh noise every
   step, all seeded by the reset seed.
 - `GuardObservation(env, run=... | onnx=...)` restores the RGB observation with a trained
-  restorer, carrying the previous (seen) frame across steps for STAE; reset clears it.
+  restorer, carrying the previous (seen) frame across steps for STAE; reset clears it. With
+  `detector=` (a train-detect run or its ONNX export) it restores only the observations the
+  detector flags as attacked, and passes the others through.
 
 Both work on `simdata/Town-v0`, `simdata/Highway3D-v0` or any environment whose observation
 is an (H, W, 3) uint8 Box, or a Dict with such a Box under `key`:
@@ -86,18 +88,29 @@ class AttackObservation(_RGBWrapper, gym.utils.RecordConstructorArgs):
 
 
 class GuardObservation(_RGBWrapper, gym.utils.RecordConstructorArgs):
-    """Restore the RGB observation with a restorer run (torch) or an exported ONNX file."""
+    """Restore the RGB observation with a restorer run (torch) or an exported ONNX file; with
+    `detector` (a train-detect run or its export) only observations it flags are restored."""
 
     def __init__(
-        self, env: gym.Env, *, run=None, onnx=None, key: str | None = None, device: str = "cpu"
+        self,
+        env: gym.Env,
+        *,
+        run=None,
+        onnx=None,
+        detector=None,
+        key: str | None = None,
+        device: str = "cpu",
     ) -> None:
-        from driveguard.restore import OnnxRestorer, Stream, TorchRestorer  # noqa: PLC0415 - torch or ONNX Runtime, on use
+        from driveguard.restore import OnnxRestorer, Stream, TorchRestorer, load_gate  # noqa: PLC0415 - torch or ONNX Runtime, on use
 
         if (run is None) == (onnx is None):
             raise ValueError("give exactly one of run= and onnx=")
-        gym.utils.RecordConstructorArgs.__init__(self, run=run, onnx=onnx, key=key, device=device)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, run=run, onnx=onnx, detector=detector, key=key, device=device
+        )
         super().__init__(env, key)
-        self.stream = Stream(OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device))
+        restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
+        self.stream = Stream(restorer, load_gate(detector, device) if detector is not None else None)
         self.seen: np.ndarray | None = None  # the last observation it was given, before restoring
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

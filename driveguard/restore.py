@@ -4,11 +4,14 @@
 file, carries the previous frame for STAE, and writes a folder of PNGs or an MP4; with
 `--attack LEVEL` it first attacks each frame (one attack drawn for the stream, as a
 tampered camera would keep it), and `--side-by-side` shows attacked | restored | clean.
-A frame whose sides are not multiples of 16 is padded (reflected) and cropped back.
+A frame whose sides are not multiples of 16 is padded (reflected) and cropped back. With
+`--detector` only the frames an attack detector flags are restored; the rest pass through.
 
 `export` writes a restorer as ONNX with dynamic batch, height and width (STAE takes two
-inputs, `frame` and `previous`), checked with onnx.checker; `restore --onnx FILE` runs it
-on ONNX Runtime, and that path never imports torch.
+inputs, `frame` and `previous`), checked with onnx.checker, and an attack detector (`frame`
+in, `p_attacked` and `level_logits` out, its threshold in the metadata) the same way;
+`restore --onnx FILE [--detector FILE]` runs them on ONNX Runtime, and that path never
+imports torch.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 # metadata keys of an exported model (what `restore --onnx` checks it is given)
 META_MODEL, META_NAME, META_ATTACKS = "driveguard_model", "driveguard_name", "driveguard_attacks"
+META_THRESHOLD = "driveguard_threshold"  # a detector's flagging threshold
+DETECTOR = "detector"  # META_MODEL of an exported attack detector
 
 
 # -- input ---------------------------------------------------------------------------------
@@ -133,26 +138,36 @@ class TorchRestorer:
         return out.transpose(1, 2, 0)[:h, :w]
 
 
+def _onnx_session(path: str | Path):
+    """An ONNX Runtime session on the CPU for `path`, and the file's DriveGuard metadata."""
+    try:
+        import onnxruntime as ort  # noqa: PLC0415 - ONNX Runtime is an optional extra
+    except ImportError as err:
+        raise ValueError(f"--onnx needs onnxruntime ({err}); pip install -e '.[onnx]'") from None
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist; write one with `driveguard export`")
+    threads = int(os.environ.get("OMP_NUM_THREADS", "0")) or (os.cpu_count() or 1)
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    try:
+        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own exception types
+        raise ValueError(f"{path} is not an ONNX model ONNX Runtime can load: {str(err)[:200]}") from None
+    return session, session.get_modelmeta().custom_metadata_map
+
+
 class OnnxRestorer:
     """An exported restorer on ONNX Runtime (no torch)."""
 
     def __init__(self, path: str | Path) -> None:
-        try:
-            import onnxruntime as ort  # noqa: PLC0415 - ONNX Runtime is an optional extra
-        except ImportError as err:
-            raise ValueError(f"--onnx needs onnxruntime ({err}); pip install -e '.[onnx]'") from None
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"{path} does not exist; write one with `driveguard export`")
-        threads = int(os.environ.get("OMP_NUM_THREADS", "0")) or (os.cpu_count() or 1)
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        try:
-            self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-        except Exception as err:  # onnxruntime raises its own exception types
-            raise ValueError(f"{path} is not an ONNX model ONNX Runtime can load: {str(err)[:200]}") from None
-        meta = self.session.get_modelmeta().custom_metadata_map
+        self.session, meta = _onnx_session(path)
         inputs = [i.name for i in self.session.get_inputs()]
+        if meta.get(META_MODEL) == DETECTOR:
+            raise ValueError(
+                f"{path} is an attack detector, not a restorer; give it as --detector, and a "
+                "restorer as --onnx (`driveguard export --run RESTORER_RUN --out FILE.onnx`)"
+            )
         if META_MODEL not in meta or inputs not in (["frame"], ["frame", "previous"]):
             raise ValueError(
                 f"{path} is not a DriveGuard restorer (no {META_MODEL} metadata or inputs {inputs}); "
@@ -170,6 +185,57 @@ class OnnxRestorer:
         if self.temporal:
             feeds["previous"] = _batch(previous)
         return self.session.run(None, feeds)[0][0].transpose(1, 2, 0)[:h, :w]
+
+
+class OnnxDetector:
+    """An exported attack detector on ONNX Runtime (no torch): P(attacked) of a frame, and
+    whether that is above the threshold its training chose."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.session, meta = _onnx_session(path)
+        if meta.get(META_MODEL) != DETECTOR:
+            raise ValueError(
+                f"{path} is not a DriveGuard attack detector (model {meta.get(META_MODEL)!r}); export "
+                "one with `driveguard export --run DETECT_RUN --out FILE.onnx`"
+            )
+        self.threshold = float(meta[META_THRESHOLD])
+
+    def probability(self, frame: np.ndarray) -> float:
+        """P(attacked) of a frame (H, W, 3) in [0, 1]."""
+        x = np.ascontiguousarray(frame.transpose(2, 0, 1)[None], dtype=np.float32)
+        return float(self.session.run(["p_attacked"], {"frame": x})[0][0])
+
+    def __call__(self, frame: np.ndarray) -> bool:
+        return self.probability(frame) > self.threshold
+
+
+class TorchDetector:
+    """A `driveguard train-detect` run's detector on torch, called as OnnxDetector is."""
+
+    def __init__(self, run: str | Path, device: str = "cpu") -> None:
+        import torch  # noqa: PLC0415 - the ONNX path runs without torch
+
+        from driveguard.detect import load_detector  # noqa: PLC0415 - as torch
+        from driveguard.loop import pick_device  # noqa: PLC0415 - as torch
+
+        self.torch, self.device = torch, pick_device(device)
+        self.model = load_detector(run, self.device)
+        self.threshold = self.model.threshold
+
+    def probability(self, frame: np.ndarray) -> float:
+        with self.torch.inference_mode():
+            x = self.torch.from_numpy(np.ascontiguousarray(frame.transpose(2, 0, 1)[None]))
+            return float(self.torch.sigmoid(self.model(x.float().to(self.device))[0])[0])
+
+    def __call__(self, frame: np.ndarray) -> bool:
+        return self.probability(frame) > self.threshold
+
+
+def load_gate(detector: str | Path, device: str = "cpu"):
+    """The detector of a `driveguard train-detect` run folder, or of an exported FILE.onnx."""
+    if Path(detector).suffix.lower() == ".onnx":
+        return OnnxDetector(detector)
+    return TorchDetector(detector, device)
 
 
 # -- output --------------------------------------------------------------------------------
@@ -200,16 +266,21 @@ class _Writer:
 
 class Stream:
     """A restorer fed frames in order: it carries the previous (seen) frame for STAE, and the
-    first frame of a stream stands in for its own previous one."""
+    first frame of a stream stands in for its own previous one. With a `gate` (a detector), a
+    frame it does not flag passes through unchanged; `flagged` counts the frames it flagged."""
 
-    def __init__(self, restorer) -> None:
-        self.restorer, self.previous = restorer, None
+    def __init__(self, restorer, gate=None) -> None:
+        self.restorer, self.gate, self.previous, self.flagged = restorer, gate, None, 0
 
     def reset(self) -> None:
         self.previous = None
 
     def __call__(self, seen: np.ndarray) -> np.ndarray:
-        restored = self.restorer(seen, self.previous if self.previous is not None else seen)
+        if self.gate is None or self.gate(seen):
+            self.flagged += self.gate is not None
+            restored = self.restorer(seen, self.previous if self.previous is not None else seen)
+        else:
+            restored = seen
         self.previous = seen
         return restored
 
@@ -235,6 +306,7 @@ def restore(
     attacks: str | None = None,
     side_by_side: bool = False,
     seg: str | Path | None = None,
+    detector: str | Path | None = None,
     seed: int = 0,
     device: str = "cpu",
     progress: bool = True,
@@ -242,7 +314,9 @@ def restore(
     """Restore every frame of `input` into `out`; returns frames, frames/s and what was used.
 
     With `seg` (a `driveguard train-seg` run) each panel of the side-by-side view has its
-    segmentation under it (this needs torch, also beside --onnx)."""
+    segmentation under it (this needs torch, also beside --onnx). With `detector` (a
+    `driveguard train-detect` run, or its export as FILE.onnx) only the frames it flags are
+    restored; the others are written as they came."""
     if (run is None) == (onnx is None):
         raise ValueError("give exactly one of --run RUN and --onnx FILE")
     if seg is not None and not side_by_side:
@@ -250,13 +324,14 @@ def restore(
     frames = Frames(input)  # a bad input is refused before anything is written
     segment = _segmenter(seg, device) if seg is not None else None
     restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
+    gate = load_gate(detector, device) if detector is not None else None
     profile = attacks or restorer.attacks
     stream_attack = None
     rng = seeds.stream(seed, seeds.STREAM_NOISE)
     if attack is not None:
         stream_attack = sample_attack(attack, seeds.stream(seed, seeds.STREAM_ATTACK), profile)
     writer = _Writer(Path(out), frames.fps)
-    stream = Stream(restorer)
+    stream = Stream(restorer, gate)
     started, count, done = time.perf_counter(), 0, False
     try:
         for rgb in tqdm(
@@ -281,6 +356,7 @@ def restore(
         "backend": "onnxruntime" if onnx is not None else "torch",
         "attack": None if stream_attack is None else {"level": attack, "profile": profile},
         "segmentation": None if seg is None else str(seg),
+        "detector": None if gate is None else {"path": str(detector), "flagged": stream.flagged},
         "out": str(out),
     }
 
@@ -291,7 +367,6 @@ def export_model(model, path: str | Path, meta: dict[str, str]) -> None:
 
     The graph is the model's InferenceGraph: the same function, with the last decoder layer
     computed at half resolution (1.6x the frames/s on ONNX Runtime at 512x256)."""
-    import onnx  # noqa: PLC0415 - onnx is an optional extra
     import torch  # noqa: PLC0415 - the ONNX path runs without torch
 
     from driveguard.models import InferenceGraph  # noqa: PLC0415 - as torch
@@ -313,25 +388,67 @@ def export_model(model, path: str | Path, meta: dict[str, str]) -> None:
             opset_version=17,
             dynamo=False,  # the TorchScript exporter: no onnxscript needed, dynamic sides kept
         )
+    _add_metadata(path, {META_MODEL: type(model).__name__.lower(), **meta})
+
+
+def export_detector(model, path: str | Path, meta: dict[str, str]) -> None:
+    """Write an attack detector to `path` as ONNX: `frame` (dynamic batch, height and width)
+    in, `p_attacked` (B,) and `level_logits` (B, 5) out; its threshold in the metadata."""
+    import torch  # noqa: PLC0415 - the ONNX path runs without torch
+
+    from driveguard.detect import DetectorGraph  # noqa: PLC0415 - as torch
+
+    x = torch.rand(1, 3, 64, 128)
+    axes = {n: {0: "batch"} for n in ("p_attacked", "level_logits")}
+    torch.onnx.export(
+        DetectorGraph(model.eval()),
+        (x,),
+        str(path),
+        input_names=["frame"],
+        output_names=["p_attacked", "level_logits"],
+        dynamic_axes={"frame": {0: "batch", 2: "height", 3: "width"}, **axes},
+        opset_version=17,
+        dynamo=False,
+    )
+    _add_metadata(path, {META_MODEL: DETECTOR, META_THRESHOLD: repr(float(model.threshold)), **meta})
+
+
+def _add_metadata(path: str | Path, meta: dict[str, str]) -> None:
+    import onnx  # noqa: PLC0415 - onnx is an optional extra
+
     proto = onnx.load(str(path))
-    for key, value in {META_MODEL: type(model).__name__.lower(), **meta}.items():
+    for key, value in meta.items():
         proto.metadata_props.add(key=key, value=value)
     onnx.checker.check_model(proto)
     onnx.save(proto, str(path))
 
 
 def export(run: str | Path, out: str | Path) -> Path:
-    """Write the run's restorer as ONNX (dynamic batch, height and width) and check it."""
+    """Write the run's restorer, or its attack detector, as ONNX (dynamic batch, height and
+    width) and check it."""
+    import torch  # noqa: PLC0415 - the ONNX path runs without torch
+
+    from driveguard import checkpoint  # noqa: PLC0415 - as torch
     from driveguard.train import load_restorer  # noqa: PLC0415 - as torch
 
     out = Path(out)
     if out.suffix.lower() != ".onnx":
         raise ValueError(f"--out {out} should end in .onnx")
-    name, model, profile = load_restorer(Path(run), "cpu")
+    path = checkpoint.find(Path(run), "checkpoint", "train one with `driveguard train` or `train-detect`")
+    is_detector = checkpoint.load(path, torch.device("cpu")).get("model_name") == DETECTOR
+    if is_detector:
+        from driveguard.detect import load_detector  # noqa: PLC0415 - as torch
+
+        detector = load_detector(Path(run))
+    else:
+        name, model, profile = load_restorer(Path(run), "cpu")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.partial")
     try:
-        export_model(model, tmp, {META_NAME: name, META_ATTACKS: profile})
+        if is_detector:
+            export_detector(detector, tmp, {META_ATTACKS: detector.attacks})
+        else:
+            export_model(model, tmp, {META_NAME: name, META_ATTACKS: profile})
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -109,3 +110,122 @@ def test_an_older_detector_is_named_with_the_fix(detector_run):
     torch.save({**ckpt, "arch": "detector-v1"}, old / "last.pt")
     with pytest.raises(checkpoint.CheckpointError, match=r"older detector \(detector-v1.*delete"):
         load_detector(old)
+
+
+def _frames_with_dead_pixels(h: int, w: int, n: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(h)
+    x = rng.random((n, 3, h, w), dtype=np.float32)
+    x[0, :, 2:10, 4:20] = 0.0  # a blank region
+    x[1, :, :, w // 2] = 1.0  # a stuck white column
+    return x
+
+
+def test_an_exported_detector_gives_what_torch_gives(detector_run, tmp_path):
+    import onnxruntime as ort
+
+    from driveguard.restore import OnnxDetector, TorchDetector, export
+
+    root, _, _ = detector_run
+    model = load_detector(root / "det")
+    path = export(root / "det", tmp_path / "det.onnx")
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    for h, w in ((32, 64), (48, 96)):
+        x = _frames_with_dead_pixels(h, w)
+        with torch.inference_mode():
+            logit, levels = model(torch.from_numpy(x))
+        p, level_logits = session.run(None, {"frame": x})
+        assert p.shape == (3,) and level_logits.shape == (3, 5)
+        assert np.abs(p - torch.sigmoid(logit).numpy()).max() <= 1e-5
+        assert np.abs(level_logits - levels.numpy()).max() <= 1e-4
+    gate, torch_gate = OnnxDetector(path), TorchDetector(root / "det")
+    assert gate.threshold == torch_gate.threshold == model.threshold
+    for frame in _frames_with_dead_pixels(32, 64).transpose(0, 2, 3, 1):
+        assert gate.probability(frame) == pytest.approx(torch_gate.probability(frame), abs=1e-5)
+        assert gate(frame) == (gate.probability(frame) > gate.threshold)
+
+
+def _detector_with_threshold(root, name: str, threshold: float):
+    ckpt = checkpoint.load(root / "det" / "last.pt")
+    (root / name).mkdir(exist_ok=True)
+    torch.save({**ckpt, "threshold": threshold}, root / name / "last.pt")
+    return root / name
+
+
+def test_restore_with_a_detector_restores_only_the_frames_it_flags(detector_run, tmp_path, capsys):
+    import cv2
+
+    from driveguard.restore import export
+
+    root, data, _ = detector_run
+    never = _detector_with_threshold(root, "det-never", 1.0)  # P(attacked) is never above 1
+    always = _detector_with_threshold(root, "det-always", -1.0)
+    episode = data / "episodes" / "town03" / "ep000"
+    args = ["restore", "--input", str(episode), "--run", str(root / "stae"), "-q"]
+    outputs = {}
+    for name, gate in (
+        ("plain", None),
+        ("never", never),
+        ("always", export(always, tmp_path / "always.onnx")),
+    ):
+        out = tmp_path / name
+        assert main([*args, "--out", str(out), *(["--detector", str(gate)] if gate else [])]) == 0
+        report = json.loads(capsys.readouterr().out)
+        outputs[name] = [cv2.imread(str(p)) for p in sorted(out.glob("*.png"))]
+        if gate is not None:
+            assert report["detector"]["flagged"] == (len(outputs[name]) if name == "always" else 0)
+    inputs = [cv2.imread(str(p)) for p in sorted((episode / "rgb").glob("*.png"))]
+    assert len(outputs["never"]) == len(inputs) > 0
+    assert all(np.array_equal(a, b) for a, b in zip(outputs["never"], inputs))  # passed through
+    assert all(np.array_equal(a, b) for a, b in zip(outputs["always"], outputs["plain"]))  # all restored
+    assert not all(np.array_equal(a, b) for a, b in zip(outputs["plain"], inputs))
+
+
+def test_a_detector_and_a_restorer_are_not_taken_for_each_other(detector_run, tmp_path, capsys):
+    from driveguard.restore import export
+
+    root, data, _ = detector_run
+    det, stae = export(root / "det", tmp_path / "det.onnx"), export(root / "stae", tmp_path / "stae.onnx")
+    episode = str(data / "episodes" / "town03" / "ep000")
+    cases = [
+        (["--onnx", str(det)], "is an attack detector, not a restorer"),
+        (["--onnx", str(stae), "--detector", str(stae)], "is not a DriveGuard attack detector"),
+        (["--onnx", str(stae), "--detector", str(root / "stae")], "is not a detector checkpoint"),
+    ]
+    for extra, message in cases:
+        assert main(["restore", "--input", episode, "--out", str(tmp_path / "out"), "-q", *extra]) == 2
+        assert message in capsys.readouterr().err, extra
+        assert not (tmp_path / "out").exists(), extra
+
+
+class _Still(gym.Env):
+    """One fixed 64x32 frame as the observation, every step."""
+
+    observation_space = gym.spaces.Box(0, 255, (32, 64, 3), np.uint8)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.random.default_rng(0).integers(0, 256, (32, 64, 3), dtype=np.uint8), {}
+
+    def step(self, action):
+        return self.reset()[0], 0.0, False, False, {}
+
+
+def test_a_guarded_environment_with_a_detector_restores_only_what_it_flags(detector_run):
+    from gymnasium.utils.env_checker import check_env
+
+    from driveguard.envs import AttackObservation, GuardObservation
+
+    root, _, _ = detector_run
+    for name, threshold in (("det-never", 1.0), ("det-always", -1.0)):
+        gate = _detector_with_threshold(root, name, threshold)
+        env = GuardObservation(AttackObservation(_Still(), level=3), run=root / "stae", detector=gate)
+        check_env(env, skip_render_check=True)
+        obs, _ = env.reset(seed=0)
+        for _ in range(3):
+            assert np.array_equal(obs, env.seen) == (threshold > 0)  # passed through, or restored
+            obs = env.step(0)[0]
+        if threshold > 0:
+            assert env.stream.flagged == 0
+        else:
+            assert env.stream.flagged >= 4  # the reset and three steps above, at least

@@ -128,7 +128,8 @@ def test_bench_times_onnx_runtime_beside_torch():
     from driveguard.bench import run_bench
 
     rates = run_bench(64, 32, repeats=1)["frames_per_s"]
-    assert {"stae b1", "stae b1 ort"} <= set(rates) and rates["stae b1 ort"] > 0 and rates["stae b1"] > 0
+    rows = {"stae b1", "stae b1 ort", "detector b1", "detector b1 ort", "detector b8 ort"}
+    assert rows <= set(rates) and all(rates[row] > 0 for row in rows)
 
 
 def test_restore_draws_each_panels_segmentation_under_it(runs, tmp_path, capsys):
