@@ -138,8 +138,10 @@ class TorchRestorer:
         return out.transpose(1, 2, 0)[:h, :w]
 
 
-def _onnx_session(path: str | Path):
-    """An ONNX Runtime session on the CPU for `path`, and the file's DriveGuard metadata."""
+def _onnx_session(path: str | Path, spin: bool = True):
+    """An ONNX Runtime session on the CPU for `path`, and the file's DriveGuard metadata.
+    `spin=False` for a session run between another's runs: its threads then sleep when idle
+    instead of spinning on the cores the other needs."""
     try:
         import onnxruntime as ort  # noqa: PLC0415 - ONNX Runtime is an optional extra
     except ImportError as err:
@@ -150,6 +152,8 @@ def _onnx_session(path: str | Path):
     threads = int(os.environ.get("OMP_NUM_THREADS", "0")) or (os.cpu_count() or 1)
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads
+    if not spin:
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except Exception as err:  # onnxruntime raises its own exception types
@@ -192,7 +196,7 @@ class OnnxDetector:
     whether that is above the threshold its training chose."""
 
     def __init__(self, path: str | Path) -> None:
-        self.session, meta = _onnx_session(path)
+        self.session, meta = _onnx_session(path, spin=False)  # it runs between the restorer's runs
         if meta.get(META_MODEL) != DETECTOR:
             raise ValueError(
                 f"{path} is not a DriveGuard attack detector (model {meta.get(META_MODEL)!r}); export "
