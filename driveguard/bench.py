@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from driveguard.data import RestorationFrames
-from driveguard.detect import Detector
+from driveguard.detect import Detector, DetectorGraph
 from driveguard.losses import get_loss
 from driveguard.metrics import image_metrics
 from driveguard.models import MODELS, get_model
@@ -42,7 +42,7 @@ def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
             result["frames_per_s"][f"{name} b{batch}"] = round(batch / seconds, 1)
     ort_rates = _onnx_runtime(width, height, repeats)
     result["frames_per_s"].update({k: v for k, v in ort_rates.items() if k.startswith("stae")})
-    detector = Detector().eval()
+    detector = DetectorGraph(Detector().eval())  # as load_detector gives it
     for batch in (1, 8):
         x = torch.rand(batch, 3, height, width)
         seconds = _time(lambda d=detector, x=x: d(x), repeats * 4)

@@ -96,38 +96,50 @@ class Detector(nn.Module):
 
 
 class DetectorGraph(nn.Module):
-    """An eval-mode detector rewritten for inference engines, as `driveguard export` writes it:
-    frames -> P(attacked) (B,) and the level logits (B, 5), the same function to float rounding.
+    """An eval-mode detector rewritten for inference, with the same outputs (to float
+    rounding): what `load_detector` gives and `driveguard export` writes.
 
     The first convolution has no padding (4x4 at stride 4), so centring its input on 0 only
     shifts each output channel by a constant: that shift and its BatchNorm fold into one bias,
     and the convolution runs as one over the frame plus one over the map of `ends`, added. No
-    subtraction and no concatenation over the whole frame are left: 1.15x the frames/s on ONNX
-    Runtime at 512x256, batch 1."""
+    subtraction and no concatenation over the whole frame are left: at 512x256, batch 1, 1.15x
+    the frames/s on ONNX Runtime; on torch 1.9x in a process that runs only the detector, and
+    no gain in `driveguard bench` (after the restorers have run, the unfolded model is as fast)."""
 
     def __init__(self, model: Detector) -> None:
         super().__init__()
         self.model = model.eval()
+        self.threshold, self.attacks = model.threshold, model.attacks
         conv, norm = model.features[0], model.features[1]
         assert conv.padding == (0, 0) and conv.stride == conv.kernel_size, "the fold needs no padding"
         scale = (norm.weight / torch.sqrt(norm.running_var + norm.eps)).detach()
         weight = conv.weight.detach() * scale[:, None, None, None]
         bias = (norm.bias - norm.running_mean * scale).detach() - 0.5 * weight[:, :3].sum(dim=(1, 2, 3))
         self.frame = nn.Conv2d(3, conv.out_channels, conv.kernel_size, conv.stride)
-        self.frame.weight.data.copy_(weight[:, :3])
-        self.frame.bias.data.copy_(bias)
         self.map = nn.Conv2d(1, conv.out_channels, conv.kernel_size, conv.stride, bias=False)
-        self.map.weight.data.copy_(weight[:, 3:])
+        self.frame.weight.data, self.frame.bias.data = weight[:, :3].clone(), bias
+        self.map.weight.data = weight[:, 3:].clone()
         self.rest = model.features[3:]  # after the first convolution, BatchNorm and ReLU
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         first = F.relu(self.frame(x) + self.map(Detector.ends(x)))
-        logit, levels = self.model.heads(self.rest(first))
+        return self.model.heads(self.rest(first))
+
+
+class Probabilities(nn.Module):
+    """A detector whose first output is P(attacked) instead of its logit (the exported graph)."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logit, levels = self.model(x)
         return torch.sigmoid(logit), levels
 
 
 @torch.no_grad()
-def predict(model: Detector, frames: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+def predict(model: Detector | DetectorGraph, frames: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
     """P(attacked) (B,) and the estimated level (B,) of a batch of frames (B, 3, H, W)."""
     logit, levels = model(frames)
     return torch.sigmoid(logit).cpu().numpy(), levels.argmax(dim=1).cpu().numpy()
@@ -284,7 +296,9 @@ def train_detector(cfg: DetectConfig, *, progress: bool = True) -> dict[str, Any
         return fit(_Detecting(cfg, model, optimizer, device), plan, batches())
 
 
-def load_detector(run: str | Path, device: torch.device | str = "cpu") -> Detector:
+def load_detector(run: str | Path, device: torch.device | str = "cpu") -> DetectorGraph:
+    """The run's detector (best.pt, else last.pt) in eval mode, as a DetectorGraph, with the
+    threshold and attack profile of its checkpoint."""
     path = checkpoint.find(Path(run), "detector checkpoint", "train one with `driveguard train-detect`")
     ckpt = checkpoint.load(path, device)
     if ckpt.get("model_name") != "detector":
@@ -301,7 +315,7 @@ def load_detector(run: str | Path, device: torch.device | str = "cpu") -> Detect
     model.load_state_dict(ckpt["model"])
     model.threshold = float(ckpt.get("threshold", THRESHOLD))
     model.attacks = str(ckpt.get("attacks", DEFAULT_PROFILE))
-    return model.eval()
+    return DetectorGraph(model.eval())
 
 
 def attack_kinds(level: int, profile: str) -> dict[str, Attack]:
@@ -318,7 +332,13 @@ def attack_kinds(level: int, profile: str) -> dict[str, Attack]:
 
 @torch.no_grad()
 def detection_report(
-    model: Detector, data: str, profile: str, *, frames: int = 40, seed: int = 0, device: str = "cpu"
+    model: Detector | DetectorGraph,
+    data: str,
+    profile: str,
+    *,
+    frames: int = 40,
+    seed: int = 0,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """AUROC clean-vs-level on the test town: per level for the profile's own attacks, and
     per level and kind of attack; level accuracy and the clean frames flagged."""

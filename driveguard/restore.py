@@ -396,17 +396,18 @@ def export_model(model, path: str | Path, meta: dict[str, str]) -> None:
 
 
 def export_detector(model, path: str | Path, meta: dict[str, str]) -> None:
-    """Write an attack detector to `path` as ONNX: `frame` (dynamic batch, height and width)
-    in, `p_attacked` (B,) and `level_logits` (B, 5) out; its threshold in the metadata."""
+    """Write an attack detector (a Detector or the DetectorGraph `load_detector` gives) to
+    `path` as ONNX: `frame` (dynamic batch, height and width) in, `p_attacked` (B,) and
+    `level_logits` (B, 5) out; its threshold in the metadata."""
     import torch  # noqa: PLC0415 - the ONNX path runs without torch
 
-    from driveguard.detect import DetectorGraph  # noqa: PLC0415 - as torch
+    from driveguard.detect import DetectorGraph, Probabilities  # noqa: PLC0415 - as torch
 
-    x = torch.rand(1, 3, 64, 128)
+    graph = model if isinstance(model, DetectorGraph) else DetectorGraph(model.eval())
     axes = {n: {0: "batch"} for n in ("p_attacked", "level_logits")}
     torch.onnx.export(
-        DetectorGraph(model.eval()),
-        (x,),
+        Probabilities(graph),
+        (torch.rand(1, 3, 64, 128),),
         str(path),
         input_names=["frame"],
         output_names=["p_attacked", "level_logits"],
@@ -414,7 +415,7 @@ def export_detector(model, path: str | Path, meta: dict[str, str]) -> None:
         opset_version=17,
         dynamo=False,
     )
-    _add_metadata(path, {META_MODEL: DETECTOR, META_THRESHOLD: repr(float(model.threshold)), **meta})
+    _add_metadata(path, {META_MODEL: DETECTOR, META_THRESHOLD: repr(float(graph.threshold)), **meta})
 
 
 def _add_metadata(path: str | Path, meta: dict[str, str]) -> None:

@@ -12,7 +12,15 @@ import torch
 
 from driveguard import checkpoint
 from driveguard.cli import main
-from driveguard.detect import DetectConfig, Detector, attack_kinds, auroc, load_detector, train_detector
+from driveguard.detect import (
+    DetectConfig,
+    Detector,
+    DetectorGraph,
+    attack_kinds,
+    auroc,
+    load_detector,
+    train_detector,
+)
 from driveguard.evaluate import evaluate
 
 
@@ -89,6 +97,28 @@ def test_a_restorer_checkpoint_is_not_a_detector(detector_run, capsys):
 def test_the_detector_runs_at_any_frame_size():
     logit, levels = Detector().eval()(torch.rand(2, 3, 40, 72))
     assert logit.shape == (2,) and levels.shape == (2, 5)
+
+
+def test_the_inference_graph_is_the_detector_with_its_first_layer_folded():
+    torch.manual_seed(0)
+    model = Detector().eval()
+    for module in model.modules():  # BatchNorm statistics far from their defaults
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.running_mean.uniform_(-1, 1)
+            module.running_var.uniform_(0.5, 2)
+            module.weight.data.uniform_(0.5, 1.5)
+            module.bias.data.uniform_(-0.5, 0.5)
+    model.features[0].weight.data[:, 3] *= 50  # so that the map of dead pixels weighs
+    x = torch.from_numpy(_frames_with_dead_pixels(48, 96))
+    lifted = x.clone()
+    lifted[lifted == 0] = 1e-3  # the blank region no longer exactly black
+    with torch.no_grad():
+        graph = DetectorGraph(model)
+        for frames in (x, lifted):
+            (logit, levels), (graph_logit, graph_levels) = model(frames), graph(frames)
+            assert torch.allclose(graph_logit, logit, atol=1e-5)
+            assert torch.allclose(graph_levels, levels, atol=1e-5)
+        assert (graph(lifted)[0][0] - graph(x)[0][0]).abs() > 1e-2  # the graph reads the map
 
 
 def test_the_detector_sees_exactly_black_or_white_pixels_and_no_others():
