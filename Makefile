@@ -105,7 +105,7 @@ train: setup
 	  $(if $(wildcard $(RUN)/last.pt),--resume,)
 
 # The segmentation model is trained first (a finished run is kept, a cut-short one continued),
-# then the attack detector (about 7 minutes; a run there is kept as it is).
+# then the attack detector (21-26 minutes on 2 cores of a Xeon without AMX; a run there is kept as it is).
 eval: setup
 	$(BIN)/driveguard train-seg --data $(DATA) --out $(SEG_RUN) $(SEG_ARGS) $(if $(wildcard $(SEG_RUN)/last.pt),--resume,)
 	$(if $(wildcard $(DETECT_RUN)/last.pt),,$(BIN)/driveguard train-detect --data $(DATA) --out $(DETECT_RUN))
