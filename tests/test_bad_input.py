@@ -155,6 +155,19 @@ def _pickled_checkpoint(tmp, ds, runs, mp):
     return [(driveguard, _eval(ds, tmp / "evil", runs / "seg", tmp / "e"))]
 
 
+def _swapped_onnx(tmp, ds, runs, mp):
+    from driveguard.detect import Detector
+    from driveguard.restore import export, export_detector
+
+    export_detector(Detector(), tmp / "det.onnx", {})
+    export(runs / "stae", tmp / "stae.onnx")
+    restore = ["restore", "--input", str(ds / "episodes" / "town01" / "ep000"), "--out", str(tmp / "o"), "-q"]
+    return [
+        (driveguard, [*restore, "--onnx", str(tmp / "det.onnx")]),
+        (driveguard, [*restore, "--onnx", str(tmp / "stae.onnx"), "--detector", str(tmp / "stae.onnx")]),
+    ]
+
+
 # the README row's first cell -> (prepare, the message expected, a regular expression)
 CASES = {
     "a truncated PNG in an episode": (
@@ -194,6 +207,11 @@ CASES = {
     "a truncated checkpoint": (
         _truncated_checkpoint,
         r"cut/best\.pt is not a readable checkpoint \(",
+    ),
+    "an attack detector's ONNX as the restorer, or a restorer's as the detector": (
+        _swapped_onnx,
+        r"(det\.onnx is an attack detector, not a restorer; give it as --detector"
+        r"|stae\.onnx is not a DriveGuard attack detector \(model 'stae'\))",
     ),
     "a checkpoint that carries a pickled object": (
         _pickled_checkpoint,
