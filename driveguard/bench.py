@@ -40,14 +40,14 @@ def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
             prev = x if model.temporal else None
             seconds = _time(lambda m=model, x=x, p=prev: m(x, p), repeats)
             result["frames_per_s"][f"{name} b{batch}"] = round(batch / seconds, 1)
-    ort_rates = _onnx_runtime(width, height, repeats)
-    result["frames_per_s"].update({k: v for k, v in ort_rates.items() if k.startswith("stae")})
+    stae_ort, detector_ort = _onnx_runtime(width, height, repeats)
+    result["frames_per_s"].update(stae_ort)
     detector = DetectorGraph(Detector().eval())  # as load_detector gives it
     for batch in (1, 8):
         x = torch.rand(batch, 3, height, width)
         seconds = _time(lambda d=detector, x=x: d(x), repeats * 4)
         result["frames_per_s"][f"detector b{batch}"] = round(batch / seconds, 1)
-    result["frames_per_s"].update({k: v for k, v in ort_rates.items() if k.startswith("detector")})
+    result["frames_per_s"].update(detector_ort)
     img = (np.random.default_rng(0).random((height, width, 3)) * 255).astype(np.uint8)
     result["frames_per_s"]["median 3x3"] = round(1 / _time(lambda: cv2.medianBlur(img, 3), repeats * 4), 1)
     result["frames_per_s"]["bilateral d=9"] = round(
@@ -56,13 +56,13 @@ def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
     return result
 
 
-def _onnx_runtime(width: int, height: int, repeats: int) -> dict[str, float]:
-    """STAE at batch 1 and the attack detector at batch 1 and 8 on ONNX Runtime, exported from
-    the same (untrained) weights as the torch rows."""
+def _onnx_runtime(width: int, height: int, repeats: int) -> tuple[dict[str, float], dict[str, float]]:
+    """The rows of STAE at batch 1, and of the attack detector at batch 1 and 8, on ONNX
+    Runtime, exported from the same (untrained) weights as the torch rows."""
     try:
         import onnxruntime as ort  # noqa: PLC0415 - ONNX Runtime is an optional extra
     except ImportError:
-        return {}
+        return {}, {}
     from driveguard.restore import export_detector, export_model  # noqa: PLC0415 - needs the onnx extra
 
     options = ort.SessionOptions()
@@ -75,12 +75,13 @@ def _onnx_runtime(width: int, height: int, repeats: int) -> dict[str, float]:
             for name in ("stae", "detector")
         )
     x = np.random.default_rng(0).random((8, 3, height, width), dtype=np.float32)
-    rates = {"stae b1 ort": 1 / _time(lambda: stae.run(None, {"frame": x[:1], "previous": x[:1]}), repeats)}
+    seconds = _time(lambda: stae.run(None, {"frame": x[:1], "previous": x[:1]}), repeats)
+    detector_rates = {}
     for batch in (1, 8):
         frames = np.ascontiguousarray(x[:batch])
-        seconds = _time(lambda f=frames: detector.run(None, {"frame": f}), repeats * 4)
-        rates[f"detector b{batch} ort"] = batch / seconds
-    return {k: round(v, 1) for k, v in rates.items()}
+        seconds_b = _time(lambda f=frames: detector.run(None, {"frame": f}), repeats * 4)
+        detector_rates[f"detector b{batch} ort"] = round(batch / seconds_b, 1)
+    return {"stae b1 ort": round(1 / seconds, 1)}, detector_rates
 
 
 def format_report(result: dict) -> str:

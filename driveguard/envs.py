@@ -110,7 +110,7 @@ class GuardObservation(_RGBWrapper, gym.utils.RecordConstructorArgs):
         )
         super().__init__(env, key)
         restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
-        self.stream = Stream(restorer, load_gate(detector, device) if detector is not None else None)
+        self.stream = Stream(restorer, load_gate(detector, device))
         self.seen: np.ndarray | None = None  # the last observation it was given, before restoring
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -20,6 +20,7 @@ import os
 import time
 import warnings
 from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -219,24 +220,26 @@ class TorchDetector:
     def __init__(self, run: str | Path, device: str = "cpu") -> None:
         import torch  # noqa: PLC0415 - the ONNX path runs without torch
 
-        from driveguard.detect import load_detector  # noqa: PLC0415 - as torch
+        from driveguard.detect import load_detector, predict  # noqa: PLC0415 - as torch
         from driveguard.loop import pick_device  # noqa: PLC0415 - as torch
 
-        self.torch, self.device = torch, pick_device(device)
+        self.torch, self.predict, self.device = torch, predict, pick_device(device)
         self.model = load_detector(run, self.device)
         self.threshold = self.model.threshold
 
     def probability(self, frame: np.ndarray) -> float:
-        with self.torch.inference_mode():
-            x = self.torch.from_numpy(np.ascontiguousarray(frame.transpose(2, 0, 1)[None]))
-            return float(self.torch.sigmoid(self.model(x.float().to(self.device))[0])[0])
+        x = self.torch.from_numpy(np.ascontiguousarray(frame.transpose(2, 0, 1)[None], dtype=np.float32))
+        return float(self.predict(self.model, x.to(self.device))[0][0])
 
     def __call__(self, frame: np.ndarray) -> bool:
         return self.probability(frame) > self.threshold
 
 
-def load_gate(detector: str | Path, device: str = "cpu"):
-    """The detector of a `driveguard train-detect` run folder, or of an exported FILE.onnx."""
+def load_gate(detector: str | Path | None, device: str = "cpu"):
+    """The detector of a `driveguard train-detect` run folder, or of an exported FILE.onnx;
+    None for no detector."""
+    if detector is None:
+        return None
     if Path(detector).suffix.lower() == ".onnx":
         return OnnxDetector(detector)
     return TorchDetector(detector, device)
@@ -328,7 +331,7 @@ def restore(
     frames = Frames(input)  # a bad input is refused before anything is written
     segment = _segmenter(seg, device) if seg is not None else None
     restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
-    gate = load_gate(detector, device) if detector is not None else None
+    gate = load_gate(detector, device)
     profile = attacks or restorer.attacks
     stream_attack = None
     rng = seeds.stream(seed, seeds.STREAM_NOISE)
@@ -440,20 +443,18 @@ def export(run: str | Path, out: str | Path) -> Path:
     if out.suffix.lower() != ".onnx":
         raise ValueError(f"--out {out} should end in .onnx")
     path = checkpoint.find(Path(run), "checkpoint", "train one with `driveguard train` or `train-detect`")
-    is_detector = checkpoint.load(path, torch.device("cpu")).get("model_name") == DETECTOR
-    if is_detector:
+    if checkpoint.load(path, torch.device("cpu")).get("model_name") == DETECTOR:
         from driveguard.detect import load_detector  # noqa: PLC0415 - as torch
 
         detector = load_detector(Path(run))
+        write = partial(export_detector, detector, meta={META_ATTACKS: detector.attacks})
     else:
         name, model, profile = load_restorer(Path(run), "cpu")
+        write = partial(export_model, model, meta={META_NAME: name, META_ATTACKS: profile})
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.partial")
     try:
-        if is_detector:
-            export_detector(detector, tmp, {META_ATTACKS: detector.attacks})
-        else:
-            export_model(model, tmp, {META_NAME: name, META_ATTACKS: profile})
+        write(tmp)
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)
