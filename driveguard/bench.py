@@ -6,6 +6,7 @@ import json
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -19,40 +20,57 @@ from driveguard.models import MODELS, get_model
 from driveguard.train import StepSampler, autocast_dtype, step_batches, to_device, train_step
 
 
-def _time(fn, repeats: int) -> float:
-    for _ in range(3):  # warm-up (thread pools, allocator)
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+def _time(calls: dict[str, tuple[Callable[[], object], int]], rounds: int) -> dict[str, float]:
+    """Seconds a call of each of `calls` (key: (function, calls per round)) takes, the median
+    over `rounds` rounds. Each round times every function in turn, so a change in the
+    machine's speed (this kind of machine drifts by 2x within minutes) falls on all of them
+    alike, and none is favoured by when it ran: timed one after another, the first model came
+    out slower than it is."""
+    for fn, _ in calls.values():
+        for _ in range(3):  # warm-up (thread pools, allocator)
+            fn()
+    times: dict[str, list[float]] = {key: [] for key in calls}
+    for _ in range(rounds):
+        for key, (fn, n) in calls.items():
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            times[key].append((time.perf_counter() - t0) / n)
+    return {key: statistics.median(t) for key, t in times.items()}
+
+
+def _rates(calls: dict[str, tuple[Callable[[], object], int, int]], rounds: int) -> dict[str, float]:
+    """Frames/s of each of `calls` (key: (function, frames a call, calls per round))."""
+    seconds = _time({key: (fn, n) for key, (fn, _, n) in calls.items()}, rounds)
+    return {key: round(calls[key][1] / seconds[key], 1) for key in calls}
 
 
 @torch.no_grad()
 def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
     result: dict = {"size": f"{width}x{height}", "threads": torch.get_num_threads(), "frames_per_s": {}}
+    calls = {}
     for name in MODELS:
         model = get_model(name).eval().to(memory_format=torch.channels_last)
         for batch in (1, 8):
             x = torch.rand(batch, 3, height, width).to(memory_format=torch.channels_last)
             prev = x if model.temporal else None
-            seconds = _time(lambda m=model, x=x, p=prev: m(x, p), repeats)
-            result["frames_per_s"][f"{name} b{batch}"] = round(batch / seconds, 1)
+            calls[f"{name} b{batch}"] = (lambda m=model, x=x, p=prev: m(x, p), batch, 1)
+    result["frames_per_s"].update(_rates(calls, repeats))
     stae_ort, detector_ort = _onnx_runtime(width, height, repeats)
     result["frames_per_s"].update(stae_ort)
     detector = DetectorGraph(Detector().eval())  # as load_detector gives it
+    calls = {}
     for batch in (1, 8):
         x = torch.rand(batch, 3, height, width)
-        seconds = _time(lambda d=detector, x=x: d(x), repeats * 4)
-        result["frames_per_s"][f"detector b{batch}"] = round(batch / seconds, 1)
+        calls[f"detector b{batch}"] = (lambda d=detector, x=x: d(x), batch, 4)
+    result["frames_per_s"].update(_rates(calls, repeats))
     result["frames_per_s"].update(detector_ort)
     img = (np.random.default_rng(0).random((height, width, 3)) * 255).astype(np.uint8)
-    result["frames_per_s"]["median 3x3"] = round(1 / _time(lambda: cv2.medianBlur(img, 3), repeats * 4), 1)
-    result["frames_per_s"]["bilateral d=9"] = round(
-        1 / _time(lambda: cv2.bilateralFilter(img, 9, 75, 75), repeats * 4), 1
-    )
+    filters = {
+        "median 3x3": (lambda: cv2.medianBlur(img, 3), 1, 4),
+        "bilateral d=9": (lambda: cv2.bilateralFilter(img, 9, 75, 75), 1, 4),
+    }
+    result["frames_per_s"].update(_rates(filters, repeats))
     return result
 
 
@@ -75,13 +93,18 @@ def _onnx_runtime(width: int, height: int, repeats: int) -> tuple[dict[str, floa
             for name in ("stae", "detector")
         )
     x = np.random.default_rng(0).random((8, 3, height, width), dtype=np.float32)
-    seconds = _time(lambda: stae.run(None, {"frame": x[:1], "previous": x[:1]}), repeats)
-    detector_rates = {}
+    stae_rate = _rates(
+        {"stae b1 ort": (lambda: stae.run(None, {"frame": x[:1], "previous": x[:1]}), 1, 1)}, repeats
+    )
+    detector_calls = {}
     for batch in (1, 8):
         frames = np.ascontiguousarray(x[:batch])
-        seconds_b = _time(lambda f=frames: detector.run(None, {"frame": f}), repeats * 4)
-        detector_rates[f"detector b{batch} ort"] = round(batch / seconds_b, 1)
-    return {"stae b1 ort": round(1 / seconds, 1)}, detector_rates
+        detector_calls[f"detector b{batch} ort"] = (
+            lambda f=frames: detector.run(None, {"frame": f}),
+            batch,
+            4,
+        )
+    return stae_rate, _rates(detector_calls, repeats)
 
 
 def format_report(result: dict) -> str:

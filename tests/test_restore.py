@@ -132,6 +132,16 @@ def test_bench_times_onnx_runtime_beside_torch():
     assert rows <= set(rates) and all(rates[row] > 0 for row in rows)
 
 
+def test_bench_times_its_rows_in_interleaved_rounds():
+    from driveguard.bench import _time
+
+    order = []
+    seconds = _time({"a": (lambda: order.append("a"), 1), "b": (lambda: order.append("b"), 2)}, rounds=2)
+    # three warm-up calls each, then every round times each row in turn
+    assert order == ["a"] * 3 + ["b"] * 3 + ["a", "b", "b", "a", "b", "b"]
+    assert set(seconds) == {"a", "b"} and all(s >= 0 for s in seconds.values())
+
+
 def test_restore_draws_each_panels_segmentation_under_it(runs, tmp_path, capsys):
     from driveguard.segment import SegConfig, load_segnet, predict, train_seg
     from simdata.classes import colorize
