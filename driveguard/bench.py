@@ -21,17 +21,18 @@ from driveguard.train import StepSampler, autocast_dtype, step_batches, to_devic
 
 
 def _time(calls: dict[str, tuple[Callable[[], object], int]], rounds: int) -> dict[str, float]:
-    """Seconds a call of each of `calls` (key: (function, calls per round)) takes, the median
-    over `rounds` rounds. Each round times every function in turn, so a change in the
-    machine's speed (this kind of machine drifts by 2x within minutes) falls on all of them
-    alike, and none is favoured by when it ran: timed one after another, the first model came
-    out slower than it is."""
-    for fn, _ in calls.values():
-        for _ in range(3):  # warm-up (thread pools, allocator)
-            fn()
+    """Seconds a call of each of `calls` (key: (function, calls timed per round)) takes, the
+    median over `rounds` rounds. Each round runs every function in turn, so that a change in
+    the machine's speed (this kind of machine drifts by 2x within minutes) falls on all of them
+    alike and none is favoured by when it ran (timed one after another, the first model came
+    out at a third of its speed). Each function runs 3 times untimed before its timed calls:
+    after another model or batch size the first calls are slower (caches, thread pools,
+    buffers of another size), as they are not in a stream of frames."""
     times: dict[str, list[float]] = {key: [] for key in calls}
     for _ in range(rounds):
         for key, (fn, n) in calls.items():
+            for _ in range(3):
+                fn()
             t0 = time.perf_counter()
             for _ in range(n):
                 fn()

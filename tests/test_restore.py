@@ -137,8 +137,8 @@ def test_bench_times_its_rows_in_interleaved_rounds():
 
     order = []
     seconds = _time({"a": (lambda: order.append("a"), 1), "b": (lambda: order.append("b"), 2)}, rounds=2)
-    # three warm-up calls each, then every round times each row in turn
-    assert order == ["a"] * 3 + ["b"] * 3 + ["a", "b", "b", "a", "b", "b"]
+    # every round runs each row in turn: three untimed calls, then its timed ones
+    assert order == (["a"] * 4 + ["b"] * 5) * 2
     assert set(seconds) == {"a", "b"} and all(s >= 0 for s in seconds.values())
 
 
