@@ -231,6 +231,13 @@ def build_parser() -> argparse.ArgumentParser:
                 type=float,
                 help="training crops at a scale drawn from [1/ZOOM, ZOOM] (1: none)",
             ),
+            "finish_epochs": dict(
+                type=non_negative_int,
+                metavar="N",
+                help="then N epochs on whole frames, under a second cosine from --finish-lr",
+            ),
+            "finish_batch_size": dict(type=positive_int, help="whole frames per step of the finish"),
+            "finish_lr": dict(type=float, help="peak learning rate of the whole-frame finish"),
             "seed": dict(type=non_negative_int, help="seed of weights and crops"),
             "val_frames": dict(type=positive_int, metavar="N", help="val frames"),
             "device": DEVICE,

@@ -101,12 +101,19 @@ class SegConfig:
     colour: float = 0.0
     # training crops show the frame at a scale drawn log-uniformly in [1/zoom, zoom]; 1: none
     zoom: float = 2.0
+    # then this many epochs on whole frames, `finish_batch_size` a step (2 whole 512x256
+    # frames: the pixels of 8 crops of 256x128, so an epoch is as long in both), under a
+    # second cosine from `finish_lr`: at test time the model sees whole frames
+    finish_epochs: int = 4
+    finish_batch_size: int = 2
+    finish_lr: float = 5e-4
     seed: int = 0
     val_frames: int = 48
     device: str = "auto"
 
     def __post_init__(self) -> None:
-        _at_least(self, 1, "epochs", "batch_size", "val_frames")
+        _at_least(self, 1, "epochs", "batch_size", "val_frames", "finish_batch_size")
+        _at_least(self, 0, "finish_epochs")
         for name in ("quality", "colour"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} is a probability, in [0, 1], got {getattr(self, name)}")

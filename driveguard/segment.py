@@ -5,8 +5,10 @@ the evaluation must train from scratch on 2 CPU cores, so this is a small DeepLa
 own: a depthwise-separable backbone to 1/8 resolution with dilated convolutions, an atrous
 spatial pyramid pooling head (rates 2, 4, 6 and image pooling), DeepLabv3+'s decoder that
 joins the 1/4-resolution features, and bilinear upsampling. It is trained on clean
-train-town frames only, with no downloaded weights: 12 epochs of a warm-up + cosine
-schedule, cross-entropy weighted by (class pixel share)^-0.5 so that rare classes count,
+train-town frames only, with no downloaded weights: 12 epochs of crops under a warm-up +
+cosine schedule, then 4 epochs of whole frames under a second, lower cosine (at test time the
+model sees whole frames: its image pooling and its context are then those it trained on),
+cross-entropy weighted by (class pixel share)^-0.5 so that rare classes count,
 crops at a scale drawn from [1/2, 2] (DeepLab's own augmentation: a facade that fills half
 the frame in a narrow street is then no new sight), and half the crops blurred and half given
 another contrast (vary_quality), the ordinary augmentation a model trained on a large varied
@@ -283,25 +285,33 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
     steps_per_epoch = max(1, len(data) // cfg.batch_size)
-    total = (
-        cfg.epochs * steps_per_epoch
-        if not cfg.max_steps
-        else min(cfg.max_steps, cfg.epochs * steps_per_epoch)
-    )
+    total = (cfg.epochs + cfg.finish_epochs) * steps_per_epoch
+    total = min(cfg.max_steps, total) if cfg.max_steps else total
+    crop_steps = min(cfg.epochs * steps_per_epoch, total)  # then the whole-frame finish
     start = ckpt["step"] if ckpt is not None else 0
 
     def batches():
         for step in range(start, total):
+            finish = step >= crop_steps
+            data.crop = (
+                data.size if finish else cfg.crop
+            )  # a crop of the frame's size: the frame, zoomed in or flipped
             data.set_epoch(step // steps_per_epoch)
-            indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), cfg.batch_size)
+            size = cfg.finish_batch_size if finish else cfg.batch_size
+            indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), size)
             samples = [data[int(i)] for i in indices]
             yield torch.stack([s["rgb"] for s in samples]), torch.stack([s["labels"] for s in samples])
+
+    def lr(step: int) -> float:
+        if step < crop_steps:
+            return cosine_lr(cfg.lr, cfg.warmup, step, crop_steps)
+        return cosine_lr(cfg.finish_lr, 0.0, step - crop_steps, total - crop_steps)
 
     plan = Plan(
         out,
         total=total,
         steps_per_epoch=steps_per_epoch,
-        lr=lambda i: cosine_lr(cfg.lr, cfg.warmup, i, total),
+        lr=lr,
         desc="segnet",
         log_fields=["step", "epoch", "loss", "val_miou", "val_pixel_accuracy"],
         start=start,

@@ -135,3 +135,38 @@ def test_a_zoom_under_1_is_refused(tmp_path):
 def test_a_probability_outside_0_1_is_refused(tmp_path, name):
     with pytest.raises(ValueError, match=rf"{name} is a probability, in \[0, 1\], got 1.5"):
         SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), **{name: 1.5})
+
+
+def test_the_finish_trains_on_whole_frames_and_resumes_exactly(data, tmp_path, monkeypatch):
+    from driveguard import segment
+
+    seen, step = [], segment._Segmenter.step
+
+    def spy(self, batch, i, lr):
+        seen.append((tuple(batch[0].shape), lr))
+        return step(self, batch, i, lr)
+
+    monkeypatch.setattr(segment._Segmenter, "step", spy)
+
+    def cfg(out, finish):
+        return SegConfig(data=str(data), out=str(out), epochs=1, batch_size=2, crop=(32, 16), val_frames=2,
+                         finish_epochs=finish, finish_batch_size=1, finish_lr=1e-3, device="cpu")  # fmt: skip
+
+    train_seg(cfg(tmp_path / "a", 0), progress=False)
+    crop_steps = len(seen)
+    assert crop_steps >= 2 and all(shape == (2, 3, 16, 32) for shape, _ in seen)
+    # a finished run given a finish goes on with it, as a run trained with it from the start
+    train_seg(cfg(tmp_path / "a", 1), resume=True, progress=False)
+    assert len(seen) == 2 * crop_steps and all(shape == (1, 3, 32, 64) for shape, _ in seen[crop_steps:])
+    assert seen[crop_steps][1] == 1e-3 and seen[-1][1] < 1e-3  # the finish's own cosine
+    train_seg(cfg(tmp_path / "b", 1), progress=False)
+    assert seen[2 * crop_steps :] == seen[: 2 * crop_steps]
+    a, b = (checkpoint.load(tmp_path / run / "last.pt") for run in "ab")
+    assert a["step"] == b["step"] == 2 * crop_steps
+    for key, value in b["model"].items():
+        assert torch.equal(a["model"][key], value), key
+
+
+def test_a_negative_finish_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="finish_epochs must be >= 0, got -1"):
+        SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), finish_epochs=-1)
