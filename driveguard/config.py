@@ -114,6 +114,11 @@ class SegConfig:
     def __post_init__(self) -> None:
         _at_least(self, 1, "epochs", "batch_size", "val_frames", "finish_batch_size")
         _at_least(self, 0, "finish_epochs")
+        if self.finish_batch_size > self.batch_size:
+            raise ValueError(
+                f"finish_batch_size ({self.finish_batch_size}) must be at most batch_size "
+                f"({self.batch_size}): a finish step takes its frames from the crops' epoch order"
+            )
         for name in ("quality", "colour"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} is a probability, in [0, 1], got {getattr(self, name)}")

@@ -293,9 +293,8 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     def batches():
         for step in range(start, total):
             finish = step >= crop_steps
-            data.crop = (
-                data.size if finish else cfg.crop
-            )  # a crop of the frame's size: the frame, zoomed in or flipped
+            # the finish's crop is the frame's size: the whole frame, zoomed in or flipped
+            data.crop = data.size if finish else cfg.crop
             data.set_epoch(step // steps_per_epoch)
             size = cfg.finish_batch_size if finish else cfg.batch_size
             indices = batch_indices(cfg.seed, step, steps_per_epoch, len(data), size)

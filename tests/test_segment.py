@@ -167,6 +167,8 @@ def test_the_finish_trains_on_whole_frames_and_resumes_exactly(data, tmp_path, m
         assert torch.equal(a["model"][key], value), key
 
 
-def test_a_negative_finish_is_refused(tmp_path):
+def test_a_negative_finish_or_one_of_more_frames_than_crops_is_refused(tmp_path):
     with pytest.raises(ValueError, match="finish_epochs must be >= 0, got -1"):
         SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), finish_epochs=-1)
+    with pytest.raises(ValueError, match=r"finish_batch_size \(9\) must be at most batch_size \(8\)"):
+        SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), finish_batch_size=9)
