@@ -234,7 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
             "finish_epochs": dict(
                 type=non_negative_int,
                 metavar="N",
-                help="then N epochs on whole frames, under a second cosine from --finish-lr",
+                help=(
+                    "then N epochs' steps on whole frames (a crops' epoch's steps, "
+                    "FINISH_BATCH_SIZE frames each), under a second cosine from --finish-lr"
+                ),
             ),
             "finish_batch_size": dict(type=positive_int, help="whole frames per step of the finish"),
             "finish_lr": dict(type=float, help="peak learning rate of the whole-frame finish"),
