@@ -219,6 +219,11 @@ def build_parser() -> argparse.ArgumentParser:
             "lr": dict(type=float, help="peak of the warm-up + cosine schedule"),
             "warmup": WARMUP,
             "balance": dict(type=float, help="class weights (pixel share)^-BALANCE; 0: unweighted"),
+            "logit_adjust": dict(
+                type=float,
+                help="at inference, subtract LOGIT_ADJUST * log(class weight) (0: keep the weights' "
+                "tilt toward rare classes, 1: take it all out)",
+            ),
             "quality": dict(
                 type=float,
                 help="probability of a blur and of a contrast change per training crop (0: none)",

@@ -94,6 +94,10 @@ class SegConfig:
     warmup: float = 0.05
     # class weights: (class pixel share)^-balance; 0 weighs every pixel alike
     balance: float = 0.5
+    # at inference, log-probabilities - logit_adjust * log(class weight): the share of the
+    # weights' tilt toward rare classes taken back out (0: none, 1: all; 0.5 ties the best
+    # val mIoU, docs/results.md)
+    logit_adjust: float = 0.5
     # probability of each of vary_quality's changes on a training crop; 0: none
     quality: float = 0.5
     # probability of vary_colour's hue turn and saturation change on a training crop; 0: none
@@ -122,6 +126,10 @@ class SegConfig:
         for name in ("quality", "colour"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} is a probability, in [0, 1], got {getattr(self, name)}")
+        if not 0.0 <= self.logit_adjust <= 1.0:
+            raise ValueError(
+                f"logit_adjust is a share of the class weights' tilt, in [0, 1], got {self.logit_adjust}"
+            )
         if self.zoom < 1.0:
             raise ValueError(f"zoom is the largest scale factor, at least 1 (1: none), got {self.zoom}")
 

@@ -13,11 +13,14 @@ crops at a scale drawn from [1/2, 2] (DeepLab's own augmentation: a facade that 
 the frame in a narrow street is then no new sight), and half the crops blurred and half given
 another contrast (vary_quality), the ordinary augmentation a model trained on a large varied
 dataset has had: without it, the model reads any softening of a frame (a restorer's, a
-filter's) as a change of class.
+filter's) as a change of class. It reads a frame as DeepLab is evaluated, averaging the
+frame's and its mirror image's log-probabilities, and with the class weights' tilt toward rare
+classes half taken back out (class_prior): weighted training over-predicts the rare classes.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -85,6 +88,9 @@ class SegNet(nn.Module):
         self.low = nn.Sequential(nn.Conv2d(64, 32, 1, bias=False), nn.BatchNorm2d(32), nn.ReLU(True))
         self.fuse = nn.Sequential(SeparableConv(width + 32, width), SeparableConv(width, width))
         self.classifier = nn.Conv2d(width, n_classes, 1)
+        # added to the log-probabilities when classifying: -logit_adjust * log(class weight),
+        # set by train_seg and load_segnet (not a weight: older checkpoints load as they are)
+        self.register_buffer("prior", torch.zeros(n_classes), persistent=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         low = self.stem(x)  # 1/4
@@ -93,6 +99,24 @@ class SegNet(nn.Module):
         )
         logits = self.classifier(self.fuse(torch.cat([high, self.low(low)], dim=1)))
         return F.interpolate(logits, size=x.shape[-2:], mode="bilinear", align_corners=False)
+
+    def classify(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) in [0, 1] -> (B, H, W) class ids: the mean log-probabilities of the
+        frame and of its mirror image (DeepLab's flip at test time), plus `prior`."""
+        scores = self(x).log_softmax(1) + self(x.flip(-1)).log_softmax(1).flip(-1)
+        return (scores / 2 + self.prior[:, None, None]).argmax(1)
+
+
+def class_prior(weights: torch.Tensor, adjust: float) -> torch.Tensor:
+    """What classify adds to the log-probabilities of a model trained with cross-entropy
+    weighted by `weights`: -adjust * log(weight) for every class with a weight. That
+    weighting tilts the model's probabilities by the weights, toward the rare classes, so
+    it over-predicts them (on the default test town, 200k pixels called TrafficLight for
+    60 true ones); adjust=1 takes the tilt back out, 0 keeps it (docs/results.md)."""
+    prior = torch.zeros_like(weights, dtype=torch.float32)
+    present = weights > 0
+    prior[present] = -adjust * torch.log(weights[present].float())
+    return prior
 
 
 class SegFrames(TorchDataset):
@@ -200,8 +224,8 @@ def class_weights(data: SegFrames, power: float) -> torch.Tensor:
 def predict(model: SegNet, rgb: np.ndarray, device: torch.device) -> np.ndarray:
     """(H, W, 3) uint8 or float [0, 1] -> (H, W) uint8 class ids."""
     x = rgb.astype(np.float32) / (255.0 if rgb.dtype == np.uint8 else 1.0)
-    logits = model(torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))[None].to(device))
-    return logits.argmax(dim=1)[0].cpu().numpy().astype(np.uint8)
+    ids = model.classify(torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))[None].to(device))
+    return ids[0].cpu().numpy().astype(np.uint8)
 
 
 def evaluate_seg(model: SegNet, root: str, split: str, frames: int, device: torch.device) -> dict[str, Any]:
@@ -258,6 +282,7 @@ class _Segmenter:
             "best_val": best,
             "config": asdict(self.cfg),
             "metrics": metrics,
+            "class_weights": self.weights.tolist(),
         }
 
 
@@ -321,6 +346,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     )
     with checkpoint.run_folder(out):
         weights = class_weights(data, cfg.balance).to(device)
+        model.prior = class_prior(weights, cfg.logit_adjust)  # for the val metrics
         model.train()
         return fit(_Segmenter(cfg, model, optimizer, weights, device), plan, batches())
 
@@ -346,4 +372,24 @@ def load_segnet(run: str | Path, device: torch.device) -> SegNet:
     )
     model = SegNet().to(device)
     model.load_state_dict(ckpt["model"])
+    cfg = ckpt["config"]
+    weights = ckpt.get("class_weights")
+    if weights is None:  # a checkpoint from before the class prior
+        weights = _recount_weights(cfg, path)
+    model.prior = class_prior(torch.tensor(weights), cfg.get("logit_adjust", SegConfig.logit_adjust)).to(
+        device
+    )
     return model.eval()
+
+
+def _recount_weights(cfg: dict[str, Any], path: Path) -> list[float]:
+    """The class weights of a checkpoint saved before checkpoints held them, counted again
+    from its training data; none (a prior of 0) where that data is gone."""
+    try:
+        data = SegFrames(cfg["data"], "train")
+    except (FileNotFoundError, ValueError) as err:
+        warnings.warn(
+            f"{path} holds no class weights and its data is gone ({err}): no class prior", stacklevel=2
+        )
+        return [0.0] * classes.N_CLASSES
+    return class_weights(data, cfg["balance"]).tolist()

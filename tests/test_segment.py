@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
 
 from driveguard import checkpoint
 from driveguard.cli import main
-from driveguard.segment import SegConfig, SegNet, load_segnet, predict, train_seg
+from driveguard.segment import SegConfig, SegNet, class_prior, load_segnet, predict, train_seg
 from simdata import classes
 
 
@@ -24,6 +26,69 @@ def test_logits_have_one_channel_per_class_at_full_resolution():
     model = SegNet().eval()
     out = model(torch.rand(2, 3, 32, 64))
     assert out.shape == (2, classes.N_CLASSES, 32, 64) and torch.isfinite(out).all()
+
+
+def test_classify_reads_the_frame_and_its_mirror_alike_and_adds_the_prior():
+    torch.manual_seed(0)
+    model, x = SegNet(), torch.rand(1, 3, 32, 64)
+    with torch.no_grad():
+        for _ in range(30):  # BatchNorm statistics of its inputs: pixels then differ in class
+            model(torch.rand(2, 3, 32, 64))
+        model.eval()
+        ids = model.classify(x)
+        assert ids.shape == (1, 32, 64) and len(ids.unique()) > 1
+        # the mirror image's reading is the frame's, mirrored; one pass alone is not
+        assert torch.equal(model.classify(x.flip(-1)), ids.flip(-1))
+        assert not torch.equal(model(x.flip(-1)).argmax(1), model(x).argmax(1).flip(-1))
+        model.prior[classes.ID["Sky"]] = 100.0
+        assert (model.classify(x) == classes.ID["Sky"]).all()
+
+
+def test_the_class_prior_takes_back_the_share_of_the_weights_asked_for():
+    weights = torch.tensor([0.0, 4.0, 1.0, 0.25])
+    assert torch.equal(class_prior(weights, 0.0), torch.zeros(4))
+    assert torch.allclose(
+        class_prior(weights, 1.0), torch.tensor([0.0, -np.log(4), 0.0, np.log(4)], dtype=torch.float32)
+    )
+    assert torch.allclose(class_prior(weights, 0.5), class_prior(weights, 1.0) / 2)
+    with pytest.raises(ValueError, match=r"logit_adjust is a share .* in \[0, 1\], got 1.5"):
+        SegConfig(data=".", out="s", logit_adjust=1.5)
+
+
+def test_a_checkpoint_keeps_its_class_weights_and_an_older_one_has_them_counted_again(
+    data, tmp_path, monkeypatch
+):
+    from driveguard import segment
+
+    cpu = torch.device("cpu")
+    cfg = SegConfig(data=str(data), out=str(tmp_path / "seg"), max_steps=1, batch_size=2, crop=(64, 32),
+                    val_frames=1, logit_adjust=1.0, device="cpu")  # fmt: skip
+    train_seg(cfg, progress=False)
+    ckpt = checkpoint.load(tmp_path / "seg" / "best.pt")
+    road = classes.ID["Road"]
+    assert ckpt["class_weights"][road] == 1.0 and sum(ckpt["class_weights"]) == 1.0  # all pixels are Road
+    weights = [0.0] * classes.N_CLASSES
+    weights[road], weights[classes.ID["Sky"]] = 0.5, 2.0
+    for key, value, folder in (("class_weights", weights, "given"), ("class_weights", None, "older")):
+        changed = dict(ckpt)
+        changed.pop(key) if value is None else changed.__setitem__(key, value)
+        (tmp_path / folder).mkdir()
+        torch.save(changed, tmp_path / folder / "best.pt")
+    prior = load_segnet(tmp_path / "given", cpu).prior
+    assert prior[road] == pytest.approx(np.log(2)) and prior[classes.ID["Sky"]] == pytest.approx(-np.log(2))
+    # an older checkpoint: its weights counted again from its training data, with no warning
+    counted = []
+    monkeypatch.setattr(segment, "class_weights", lambda frames, power: counted.append((frames.items, power))
+                        or torch.tensor(weights))  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert torch.equal(load_segnet(tmp_path / "older", cpu).prior, prior)
+    assert counted == [(segment.SegFrames(data, "train").items, cfg.balance)]
+    older = checkpoint.load(tmp_path / "older" / "best.pt")
+    older["config"]["data"] = str(tmp_path / "gone")
+    torch.save(older, tmp_path / "older" / "best.pt")
+    with pytest.warns(UserWarning, match="holds no class weights and its data is gone"):
+        assert torch.equal(load_segnet(tmp_path / "older", cpu).prior, torch.zeros(classes.N_CLASSES))
 
 
 def test_training_learns_the_tiny_dataset_and_checkpoints(data, tmp_path):
