@@ -14,8 +14,9 @@ the frame in a narrow street is then no new sight), and half the crops blurred a
 another contrast (vary_quality), the ordinary augmentation a model trained on a large varied
 dataset has had: without it, the model reads any softening of a frame (a restorer's, a
 filter's) as a change of class. It reads a frame as DeepLab is evaluated, averaging the
-frame's and its mirror image's log-probabilities, and with the class weights' tilt toward rare
-classes half taken back out (class_prior): weighted training over-predicts the rare classes.
+log-probabilities of the frame and of its mirror image at three scales, with the class weights'
+tilt toward rare classes half taken back out (class_prior): weighted training over-predicts
+the rare classes.
 """
 
 from __future__ import annotations
@@ -63,6 +64,10 @@ class ASPP(nn.Module):
         return self.project(torch.cat([b(x) for b in self.branches] + [pooled], dim=1))
 
 
+# the scales classify reads a frame at: the best val mIoU of the sets tried (docs/results.md)
+TEST_SCALES = (0.75, 1.0, 1.25)
+
+
 class SegNet(nn.Module):
     """(B, 3, H, W) in [0, 1] -> (B, n_classes, H, W) logits.
 
@@ -100,11 +105,22 @@ class SegNet(nn.Module):
         logits = self.classifier(self.fuse(torch.cat([high, self.low(low)], dim=1)))
         return F.interpolate(logits, size=x.shape[-2:], mode="bilinear", align_corners=False)
 
-    def classify(self, x: torch.Tensor) -> torch.Tensor:
+    def classify(self, x: torch.Tensor, scales: tuple[float, ...] = TEST_SCALES) -> torch.Tensor:
         """(B, 3, H, W) in [0, 1] -> (B, H, W) class ids: the mean log-probabilities of the
-        frame and of its mirror image (DeepLab's flip at test time), plus `prior`."""
-        scores = self(x).log_softmax(1) + self(x.flip(-1)).log_softmax(1).flip(-1)
-        return (scores / 2 + self.prior[:, None, None]).argmax(1)
+        frame and of its mirror image, each at every one of `scales` (DeepLab's evaluation),
+        plus `prior`."""
+        size = x.shape[-2:]
+        scores = 0.0
+        for scale in scales:
+            scaled = x
+            if scale != 1.0:
+                shape = tuple(max(8, round(side * scale)) for side in size)
+                scaled = F.interpolate(x, size=shape, mode="bilinear", align_corners=False)
+            both = self(scaled).log_softmax(1) + self(scaled.flip(-1)).log_softmax(1).flip(-1)
+            if scale != 1.0:
+                both = F.interpolate(both, size=size, mode="bilinear", align_corners=False)
+            scores = scores + both
+        return (scores / (2 * len(scales)) + self.prior[:, None, None]).argmax(1)
 
 
 def class_prior(weights: torch.Tensor, adjust: float) -> torch.Tensor:

@@ -39,6 +39,10 @@ def test_classify_reads_the_frame_and_its_mirror_alike_and_adds_the_prior():
         assert ids.shape == (1, 32, 64) and len(ids.unique()) > 1
         # the mirror image's reading is the frame's, mirrored; one pass alone is not
         assert torch.equal(model.classify(x.flip(-1)), ids.flip(-1))
+        assert torch.equal(model.classify(x.flip(-1), (1.0,)), model.classify(x, (1.0,)).flip(-1))
+        # the scales are read and averaged: one scale alone reads some pixels otherwise
+        assert not torch.equal(model.classify(x, (1.0,)), ids)
+        assert model.classify(torch.rand(1, 3, 20, 44), (0.5, 1.3)).shape == (1, 20, 44)
         assert not torch.equal(model(x.flip(-1)).argmax(1), model(x).argmax(1).flip(-1))
         model.prior[classes.ID["Sky"]] = 100.0
         assert (model.classify(x) == classes.ID["Sky"]).all()
