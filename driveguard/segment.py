@@ -392,9 +392,8 @@ def load_segnet(run: str | Path, device: torch.device) -> SegNet:
     weights = ckpt.get("class_weights")
     if weights is None:  # a checkpoint from before the class prior
         weights = _recount_weights(cfg, path)
-    model.prior = class_prior(torch.tensor(weights), cfg.get("logit_adjust", SegConfig.logit_adjust)).to(
-        device
-    )
+    adjust = cfg.get("logit_adjust", SegConfig.logit_adjust)
+    model.prior = class_prior(torch.tensor(weights), adjust).to(device)
     return model.eval()
 
 

@@ -73,9 +73,8 @@ def test_a_checkpoint_keeps_its_class_weights_and_an_older_one_has_them_counted_
     assert ckpt["class_weights"][road] == 1.0 and sum(ckpt["class_weights"]) == 1.0  # all pixels are Road
     weights = [0.0] * classes.N_CLASSES
     weights[road], weights[classes.ID["Sky"]] = 0.5, 2.0
-    for key, value, folder in (("class_weights", weights, "given"), ("class_weights", None, "older")):
-        changed = dict(ckpt)
-        changed.pop(key) if value is None else changed.__setitem__(key, value)
+    before = {key: value for key, value in ckpt.items() if key != "class_weights"}
+    for folder, changed in (("given", {**ckpt, "class_weights": weights}), ("older", before)):
         (tmp_path / folder).mkdir()
         torch.save(changed, tmp_path / folder / "best.pt")
     prior = load_segnet(tmp_path / "given", cpu).prior
