@@ -181,6 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
             "out": OUT,
             "model": dict(help="ae, scae or stae"),
             "loss": dict(help="mse, ssim or ssim-mse"),
+            "stem": dict(
+                type=positive_int,
+                metavar="N",
+                help="depthwise filters per RGB channel in the first layer (1: a 3-channel first layer)",
+            ),
             "epochs": dict(type=positive_int, help="passes over the train frames; the paper trained 200"),
             "max_steps": MAX_STEPS,
             "batch_size": dict(type=positive_int, help="samples per step"),

@@ -31,6 +31,8 @@ class TrainConfig:
     out: str
     model: str = "stae"
     loss: str = "ssim-mse"
+    # depthwise filters per RGB channel in the first layer (driveguard.models.STEM)
+    stem: int = 8
     epochs: int = 24
     # stop after this many steps in all (0: run every epoch); for quick runs and tests
     max_steps: int = 0
@@ -67,7 +69,7 @@ class TrainConfig:
             raise ValueError(f"unknown schedule {self.schedule!r}; valid: {', '.join(SCHEDULES)}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
-        _at_least(self, 1, "epochs", "batch_size", "val_frames")
+        _at_least(self, 1, "stem", "epochs", "batch_size", "val_frames")
         if self.workers is None:
             object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))
         _at_least(self, 0, "max_steps", "workers")

@@ -2,7 +2,9 @@
 
 All are fully convolutional stacks of depthwise-separable convolution + BatchNorm + ReLU:
 4 encoder layers (each halves the resolution) and 4 decoder layers (each doubles it first),
-then a 1x1 convolution to RGB and a sigmoid. Inputs need sides divisible by 16.
+then a 1x1 convolution to RGB and a sigmoid. Inputs need sides divisible by 16. The first
+layer's depthwise convolution has `stem` filters per RGB channel (8; 1 in runs from before
+2026-12-21).
 
 SCAE adds the paper's two concatenation skips, joined at equal resolution:
 - encoder layer 3 (1/8 resolution) is concatenated to the input of decoder layer 2;
@@ -15,23 +17,34 @@ layer 3. The layer-1 skip comes from the current frame only.
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from torch import nn
 from torch.nn import functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 CHANNELS = (24, 48, 96, 192)
+# depthwise filters per RGB channel in the first layer(s) (`stem`): with 1, a frame's first
+# layer keeps 3 numbers per 2x2 block of pixels and no later layer can give the detail back
+STEM = 8
 
 
 class SeparableConv(nn.Module):
-    """Depthwise 3x3 (with stride and dilation), pointwise 1x1, BatchNorm, ReLU."""
+    """Depthwise 3x3 (with stride and dilation), pointwise 1x1, BatchNorm, ReLU.
 
-    def __init__(self, in_chs: int, out_chs: int, stride: int = 1, dilation: int = 1) -> None:
+    `multiplier` is the depthwise filters per input channel (Keras' depth_multiplier).
+    """
+
+    def __init__(
+        self, in_chs: int, out_chs: int, stride: int = 1, dilation: int = 1, multiplier: int = 1
+    ) -> None:
         super().__init__()
+        mid = in_chs * multiplier
         self.depthwise = nn.Conv2d(
-            in_chs, in_chs, 3, stride=stride, padding=dilation, dilation=dilation, groups=in_chs, bias=False
+            in_chs, mid, 3, stride=stride, padding=dilation, dilation=dilation, groups=in_chs, bias=False
         )
-        self.pointwise = nn.Conv2d(in_chs, out_chs, 1, bias=False)
+        self.pointwise = nn.Conv2d(mid, out_chs, 1, bias=False)
         self.norm = nn.BatchNorm2d(out_chs)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -55,11 +68,12 @@ class AE(nn.Module):
     skips = False
     temporal = False
 
-    def __init__(self, channels: tuple[int, int, int, int] = CHANNELS) -> None:
+    def __init__(self, channels: tuple[int, int, int, int] = CHANNELS, stem: int = STEM) -> None:
         super().__init__()
         c1, c2, c3, c4 = channels
         self.channels = tuple(channels)
-        self.enc1 = SeparableConv(3, c1, stride=2)
+        self.stem = stem
+        self.enc1 = SeparableConv(3, c1, stride=2, multiplier=stem)
         self.enc2 = SeparableConv(c1, c2, stride=2)
         self.enc3 = SeparableConv(c2 * (2 if self.temporal else 1), c3, stride=2)
         self.enc4 = SeparableConv(c3, c4, stride=2)
@@ -69,7 +83,7 @@ class AE(nn.Module):
         self.dec4 = Up(c1 * (2 if self.skips else 1), c1)
         self.head = nn.Conv2d(c1, 3, 1)
         if self.temporal:
-            self.prev1 = SeparableConv(3, c1, stride=2)
+            self.prev1 = SeparableConv(3, c1, stride=2, multiplier=stem)
             self.prev2 = SeparableConv(c1, c2, stride=2)
 
     def forward(self, x: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:
@@ -153,13 +167,34 @@ class PhaseTail(nn.Module):
         return torch.sigmoid(F.pixel_shuffle(torch.stack(phases, dim=2).flatten(1, 2), 2))
 
 
+def fused_conv(layer: SeparableConv) -> nn.Sequential:
+    """An eval-mode SeparableConv as one ordinary convolution (BatchNorm folded in) and ReLU:
+    nothing non-linear lies between its depthwise and pointwise convolutions. Cheaper only
+    where the input has few channels, as the RGB frame at the first layer."""
+    dw, pw, norm = layer.depthwise, layer.pointwise, layer.norm
+    scale = (norm.weight / torch.sqrt(norm.running_var + norm.eps)).detach()
+    # (out, mid, 3, 3): pointwise weight times depthwise filter; filter j reads input j // multiplier
+    per_filter = pw.weight.detach()[:, :, 0, 0, None, None] * dw.weight.detach()[None, :, 0]
+    weight = per_filter.unflatten(1, (dw.in_channels, -1)).sum(2) * scale[:, None, None, None]
+    conv = nn.Conv2d(
+        dw.in_channels, pw.out_channels, 3, stride=dw.stride, padding=dw.padding, dilation=dw.dilation
+    )
+    conv.weight.data.copy_(weight)
+    conv.bias.data.copy_((norm.bias - norm.running_mean * scale).detach())
+    return nn.Sequential(conv, nn.ReLU(inplace=True)).to(weight.device)
+
+
 class InferenceGraph(nn.Module):
     """An eval-mode restorer rewritten for inference engines: the same outputs (to float
-    rounding), with its last layer and head as a PhaseTail. `driveguard export` writes this."""
+    rounding), with its last layer and head as a PhaseTail and its first layer(s) as one
+    ordinary convolution each. `driveguard export` writes this."""
 
     def __init__(self, model: AE) -> None:
         super().__init__()
-        self.model = model.eval()
+        self.model = copy.deepcopy(model).eval()  # the caller's model keeps its layers
+        self.model.enc1 = fused_conv(model.enc1)
+        if model.temporal:
+            self.model.prev1 = fused_conv(model.prev1)
         self.temporal = model.temporal
         self.tail = PhaseTail(model.dec4.conv, model.head).to(model.head.weight.device)
 

@@ -114,8 +114,9 @@ def step_batches(data, sampler: StepSampler, workers: int):
 
 def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
     """The TrainConfig a checkpoint was trained with. Checkpoints from before attack profiles
-    and schedules were trained under the `strong` attacks at the paper's constant rate."""
-    saved = {"attacks": "strong", "schedule": "paper", **ckpt["config"]}
+    and schedules were trained under the `strong` attacks at the paper's constant rate, and
+    those from before `stem` with a 3-channel first layer."""
+    saved = {"attacks": "strong", "schedule": "paper", "stem": 1, **ckpt["config"]}
     saved["crop"] = tuple(saved["crop"])
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     return TrainConfig(**{k: v for k, v in saved.items() if k in known})
@@ -234,7 +235,7 @@ class _Restorer:
             "model": self.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "model_name": self.cfg.model,
-            "model_args": {"channels": list(self.model.channels)},
+            "model_args": {"channels": list(self.model.channels), "stem": self.model.stem},
             "step": step,
             "epoch": epoch,
             "best_val": best,
@@ -274,7 +275,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             workers=cfg.workers,
             precision=cfg.precision,
         )
-    model = get_model(cfg.model, **(ckpt.get("model_args", {}) if ckpt else {})).to(device)
+    model = get_model(cfg.model, **(model_args(ckpt) if ckpt else {"stem": cfg.stem})).to(device)
     if device.type == "cpu":
         model = model.to(memory_format=torch.channels_last)
     net = model
@@ -325,6 +326,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
 LOSS_NAMES = {"mse": "MSE", "ssim": "SSIM", "ssim-mse": "SSIM-MSE"}
 
 
+def model_args(ckpt: dict[str, Any]) -> dict[str, Any]:
+    """The model's build arguments in a checkpoint; one saved before `stem` existed had 1."""
+    return {"stem": 1, **ckpt.get("model_args", {})}
+
+
 def load_restorer(run: Path, device: torch.device | str = "cpu"):
     """(name as in the paper's table, the model in eval mode, its attack profile) of a restorer
     run folder, rebuilt from the saved model name and model_args."""
@@ -334,7 +340,7 @@ def load_restorer(run: Path, device: torch.device | str = "cpu"):
         raise checkpoint.CheckpointError(
             f"{path} is not a restorer checkpoint (model {ckpt.get('model_name')!r})"
         )
-    model = get_model(ckpt["model_name"], **ckpt.get("model_args", {})).to(device)
+    model = get_model(ckpt["model_name"], **model_args(ckpt)).to(device)
     model.load_state_dict(ckpt["model"])
     loss = ckpt["config"]["loss"]
     name = f"{ckpt['model_name'].upper()}({LOSS_NAMES.get(loss, loss)})"

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from driveguard.config import TrainConfig
 from driveguard.losses import SSIM_WEIGHT, get_loss, ssim, ssim_mse_loss
-from driveguard.models import MODELS, InferenceGraph, count_parameters, get_model, multiply_adds
+from driveguard.models import MODELS, STEM, InferenceGraph, count_parameters, get_model, multiply_adds
 
 
 @pytest.mark.parametrize("name", MODELS)
@@ -36,6 +37,17 @@ def test_stae_uses_the_previous_frame_and_ae_takes_none():
         get_model("ae")(x, x)
     with pytest.raises(ValueError, match="needs the previous frame"):
         stae(x)
+
+
+def test_the_first_layer_keeps_stem_filters_per_rgb_channel():
+    assert TrainConfig(data="d", out="o").stem == STEM  # training builds what the models default to
+    for stem in (1, STEM):
+        model = get_model("stae", stem=stem)
+        for layer in (model.enc1, model.prev1):
+            assert layer.depthwise.out_channels == 3 * stem and layer.depthwise.groups == 3
+        assert model(torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)).shape == (1, 3, 32, 64)
+    with pytest.raises(ValueError, match="stem must be >= 1, got 0"):
+        TrainConfig(data="d", out="o", stem=0)
 
 
 def test_skips_and_streams_add_parameters_and_work():
@@ -85,9 +97,10 @@ def test_inputs_not_divisible_by_16_are_refused():
 
 
 @pytest.mark.parametrize("name", list(MODELS))
-def test_the_inference_graph_is_the_same_function(name):
+@pytest.mark.parametrize("stem", [1, STEM])
+def test_the_inference_graph_is_the_same_function(name, stem):
     torch.manual_seed(0)
-    model = get_model(name)
+    model = get_model(name, stem=stem)
     with torch.no_grad():  # BatchNorm statistics and affine parameters far from their defaults
         for norm in (m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)):
             norm.running_mean.uniform_(-0.3, 0.3)
@@ -96,6 +109,8 @@ def test_the_inference_graph_is_the_same_function(name):
             norm.bias.uniform_(-0.2, 0.2)
     model.eval()
     graph = InferenceGraph(model)
+    # the first layer became one convolution in the graph's copy, not in the model
+    assert graph.model.enc1[0].groups == 1 and model.enc1.depthwise.groups == 3
     for h, w in ((32, 64), (48, 96)):
         x, p = torch.rand(2, 3, h, w), torch.rand(2, 3, h, w)
         prev = p if model.temporal else None

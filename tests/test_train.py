@@ -13,11 +13,13 @@ from driveguard import checkpoint
 from driveguard.cli import main
 from driveguard.data import RestorationFrames
 from driveguard.loop import LAST, LOG
+from driveguard.models import get_model
 from driveguard.train import (
     StepSampler,
     TrainConfig,
     config_from_checkpoint,
     learning_rate,
+    load_restorer,
     step_batches,
     train,
 )
@@ -88,6 +90,29 @@ def test_a_checkpoint_records_its_attack_profile(data, tmp_path):
     legacy = {"config": {k: v for k, v in ckpt["config"].items() if k not in ("attacks", "schedule")}}
     assert config_from_checkpoint(legacy).attacks == "strong"
     assert config_from_checkpoint(legacy).schedule == "paper"
+
+
+def test_a_run_keeps_its_first_layer_and_one_saved_before_stem_loads_with_three_channels(data, tmp_path):
+    train(_cfg(data, tmp_path / "run", max_steps=1, stem=2), progress=False)
+    ckpt = checkpoint.load(tmp_path / "run" / LAST)
+    assert ckpt["model_args"]["stem"] == 2 and config_from_checkpoint(ckpt).stem == 2
+    # resuming without --stem goes on with the run's own first layer
+    train(_cfg(data, tmp_path / "run", max_steps=2), resume=True, progress=False)
+    assert checkpoint.load(tmp_path / "run" / LAST)["model"]["enc1.depthwise.weight"].shape[0] == 6
+    # a run from before `stem`: no stem in its model_args or config, a 3-channel first layer
+    old = tmp_path / "old"
+    old.mkdir()
+    model = get_model("stae", stem=1)
+    legacy = {
+        **ckpt,
+        "model": model.state_dict(),
+        "model_args": {"channels": list(model.channels)},
+        "config": {k: v for k, v in ckpt["config"].items() if k != "stem"},
+    }
+    checkpoint.save(legacy, old / LAST)
+    _, restorer, _ = load_restorer(old)
+    assert restorer.stem == 1 and restorer.enc1.depthwise.out_channels == 3
+    assert config_from_checkpoint(legacy).stem == 1
 
 
 def test_checkpoints_hold_what_resuming_needs_and_metrics_per_level(data, tmp_path):
