@@ -15,9 +15,15 @@ import torch
 from driveguard.data import RestorationFrames
 from driveguard.detect import Detector, DetectorGraph
 from driveguard.losses import get_loss
+from driveguard.memory import keep_freed_memory
 from driveguard.metrics import image_metrics
 from driveguard.models import MODELS, get_model
-from driveguard.train import StepSampler, autocast_dtype, step_batches, to_device, train_step
+from driveguard.train import StepSampler, autocast_dtype, cpu_has_bf16, step_batches, to_device, train_step
+
+
+def _malloc() -> str:
+    """How this process's freed memory is handled (driveguard.memory): keep or system."""
+    return "keep" if keep_freed_memory() else "system"
 
 
 def _time(calls: dict[str, tuple[Callable[[], object], int]], rounds: int) -> dict[str, float]:
@@ -48,7 +54,12 @@ def _rates(calls: dict[str, tuple[Callable[[], object], int, int]], rounds: int)
 
 @torch.no_grad()
 def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
-    result: dict = {"size": f"{width}x{height}", "threads": torch.get_num_threads(), "frames_per_s": {}}
+    result: dict = {
+        "size": f"{width}x{height}",
+        "threads": torch.get_num_threads(),
+        "malloc": _malloc(),
+        "frames_per_s": {},
+    }
     calls = {}
     for name in MODELS:
         model = get_model(name).eval().to(memory_format=torch.channels_last)
@@ -109,7 +120,7 @@ def _onnx_runtime(width: int, height: int, repeats: int) -> tuple[dict[str, floa
 
 
 def format_report(result: dict) -> str:
-    lines = [f"driveguard bench {result['size']}, {result['threads']} threads"]
+    lines = [f"driveguard bench {result['size']}, {result['threads']} threads, malloc: {result['malloc']}"]
     lines += [f"  {k:14s} {v:8.1f} frames/s" for k, v in result["frames_per_s"].items()]
     lines.append(json.dumps(result, sort_keys=True))
     return "\n".join(lines)
@@ -123,13 +134,18 @@ def train_bench(
     batch_size: int = 8,
     steps: int = 30,
     repeats: int = 3,
-    setups: tuple[tuple[int, str], ...] = ((0, "fp32"), (1, "fp32"), (0, "bf16")),
+    setups: tuple[tuple[int, str], ...] | None = None,
 ) -> dict:
     """Training images/s (samples made, forward, SSIM-MSE, backward, Adam) per (workers, precision).
 
     Each repeat runs every setup once, in turn, so that their ratios come from one stretch
-    of time on a noisy machine; the median of the repeats is reported.
+    of time on a noisy machine; the median of the repeats is reported. By default: fp32 without
+    and with a worker process, and bf16 where the CPU computes it natively (emulated, it runs
+    at a tenth of fp32's speed and only lengthens the benchmark).
     """
+    if setups is None:
+        setups = ((0, "fp32"), (1, "fp32")) + (((0, "bf16"),) if cpu_has_bf16() else ())
+    malloc = _malloc()  # before the first step, as the command line does
     device = torch.device("cpu")
     temporal = get_model(model).temporal
     warm = 3
@@ -163,6 +179,7 @@ def train_bench(
         "crop": f"{crop[0]}x{crop[1]}",
         "batch_size": batch_size,
         "threads": torch.get_num_threads(),
+        "malloc": malloc,
         "images_per_s": {k: round(statistics.median(v), 1) for k, v in runs.items()},
         "runs": {k: [round(x, 1) for x in v] for k, v in runs.items()},
     }
@@ -175,7 +192,8 @@ def format_train_report(result: dict) -> str:
     repeats = len(next(iter(result["runs"].values())))
     lines = [
         f"driveguard bench --train: {result['model']} at {result['crop']} crops, "
-        f"batch {result['batch_size']}, {result['threads']} threads (median of {repeats} runs)"
+        f"batch {result['batch_size']}, {result['threads']} threads, malloc: {result['malloc']} "
+        f"(median of {repeats} runs)"
     ]
     for k, v in result["images_per_s"].items():
         lines.append(f"  {k:18s} {v:6.1f} images/s  x{result['speedup'][k]:.2f}  runs {result['runs'][k]}")

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from driveguard.config import DetectConfig, SegConfig, TrainConfig
+from driveguard.memory import keep_freed_memory
 from simdata import __version__
 from simdata.flags import (
     config_flags,
@@ -388,6 +389,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = getattr(args, "out", None)
         if args.command in ("train", "train-seg", "eval") and out and Path(out).is_file():
             raise NotADirectoryError(f"{out} is a file; give a folder to --out")
+        keep_freed_memory()
         return args.func(args)
     except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as err:
         print(f"driveguard {args.command}: error: {err}", file=sys.stderr)

@@ -45,10 +45,12 @@ def test_filter_scores_rank_strong_further_from_the_paper_than_paper(data):
 def test_bench_train_times_every_setup_and_needs_data(data, capsys):
     assert main(["bench", "--train", "--steps", "1", "--repeats", "1"]) == 2
     assert "--train needs --data DIR" in capsys.readouterr().err
-    from driveguard.bench import train_bench
+    from driveguard.bench import format_train_report, train_bench
 
     result = train_bench(str(data), crop=(64, 32), batch_size=2, steps=2, repeats=1, setups=((0, "fp32"),))
     assert result["images_per_s"]["workers=0 fp32"] > 0 and result["speedup"]["workers=0 fp32"] == 1.0
+    # on glibc the benchmark trains as the command line does, with freed memory kept
+    assert result["malloc"] == "keep" and "malloc: keep" in format_train_report(result).splitlines()[0]
     assert json.loads(json.dumps(result))["crop"] == "64x32"
 
 
