@@ -160,11 +160,20 @@ class PhaseTail(nn.Module):
         self.pointwise.weight.data.copy_(layer.pointwise.weight.detach() * scale[:, None, None, None])
         self.pointwise.bias.data.copy_((norm.bias - norm.running_mean * scale).detach())
         self.head = head
+        # the pixel shuffle as a transposed convolution of stride 2 whose 2x2 kernels pick one
+        # phase each: the same numbers (each output is one input times 1), and ONNX Runtime
+        # runs it in a quarter of the time of its DepthToSpace (0.3 against 1-1.5 ms a frame)
+        interleave = torch.zeros(12, 1, 2, 2)
+        for c in range(3):
+            for phase in range(4):
+                interleave[c * 4 + phase, 0, phase // 2, phase % 2] = 1.0
+        self.register_buffer("interleave", interleave.to(head.weight.device), persistent=False)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         phases = [self.head(F.relu(self.pointwise(dw(z)))) for dw in self.depthwise]
-        # (B, 3, 4, h, w) -> (B, 12, h, w), channel-major as pixel_shuffle reads it
-        return torch.sigmoid(F.pixel_shuffle(torch.stack(phases, dim=2).flatten(1, 2), 2))
+        # (B, 3, 4, h, w) -> (B, 12, h, w), channel-major as a pixel shuffle reads it
+        stacked = torch.stack(phases, dim=2).flatten(1, 2)
+        return torch.sigmoid(F.conv_transpose2d(stacked, self.interleave, stride=2, groups=3))
 
 
 def fused_conv(layer: SeparableConv) -> nn.Sequential:
