@@ -144,44 +144,54 @@ def train_step(net, batch, optimizer, scaler, loss_fn, amp_dtype: torch.dtype | 
 MEDIAN_3 = get_filter("median", ksize=3)  # validation's baseline
 
 
+class ValidationFrames:
+    """The val split's samples at each level, made once for a run, and the 3x3 median's figures
+    on them. Every validation draws the same seeded samples, so only the model's figures change
+    from epoch to epoch: the frames are decoded and attacked, and the median filtered, once
+    (about 4.7 MB a sample of STAE at 512x256, 0.6 GB for 24 frames at 5 levels)."""
+
+    def __init__(
+        self, root: str, temporal: bool, frames: int, seed: int, attacks: str = DEFAULT_PROFILE
+    ) -> None:
+        self.temporal = temporal
+        self.samples: dict[int, list[dict[str, torch.Tensor]]] = {}
+        self.median: dict[int, dict[str, float]] = {}
+        for level in range(5):
+            data = RestorationFrames(
+                root,
+                "val",
+                temporal=temporal,
+                level=level,
+                seed=seeds.offset(seed, seeds.TRAIN_VALIDATION),
+                limit=frames,
+                attacks=attacks,
+            )
+            samples = [data[index] for index in range(min(frames, len(data)))]
+            mse = ssim_sum = 0.0
+            for sample in samples:
+                filtered = MEDIAN_3(sample["degraded"].numpy().transpose(1, 2, 0))
+                median = torch.from_numpy(filtered.transpose(2, 0, 1).copy())[None]
+                y = sample["clean"][None]
+                mse += float(torch.mean((median - y) ** 2))
+                ssim_sum += float(ssim(median, y))
+            self.samples[level] = samples
+            self.median[level] = {"median_mse": mse / len(samples), "median_ssim": ssim_sum / len(samples)}
+
+
 @torch.no_grad()
-def validate(
-    model,
-    root: str,
-    temporal: bool,
-    device: torch.device,
-    frames: int,
-    seed: int,
-    attacks: str = DEFAULT_PROFILE,
-) -> dict[str, Any]:
+def validate(model, frames: ValidationFrames, device: torch.device) -> dict[str, Any]:
     """MSE, PSNR and SSIM per level on the val split, for the model and a 3x3 median filter."""
     model.eval()
     out: dict[str, Any] = {}
-    for level in range(5):
-        data = RestorationFrames(
-            root,
-            "val",
-            temporal=temporal,
-            level=level,
-            seed=seeds.offset(seed, seeds.TRAIN_VALIDATION),
-            limit=frames,
-            attacks=attacks,
-        )
-        sums = {"mse": 0.0, "ssim": 0.0, "median_mse": 0.0, "median_ssim": 0.0}
-        n = 0
-        for index in range(min(frames, len(data))):
-            s = data[index]
+    for level, samples in frames.samples.items():
+        mse = ssim_sum = 0.0
+        for s in samples:
             x = s["degraded"][None].to(device)
             y = s["clean"][None].to(device)
-            restored = model(x, s["previous"][None].to(device) if temporal else None).clamp(0, 1)
-            filtered = MEDIAN_3(s["degraded"].numpy().transpose(1, 2, 0))
-            median = torch.from_numpy(filtered.transpose(2, 0, 1).copy())[None]
-            sums["mse"] += float(torch.mean((restored - y) ** 2))
-            sums["ssim"] += float(ssim(restored, y))
-            sums["median_mse"] += float(torch.mean((median.to(device) - y) ** 2))
-            sums["median_ssim"] += float(ssim(median.to(device), y))
-            n += 1
-        level_out = {k: v / n for k, v in sums.items()}
+            restored = model(x, s["previous"][None].to(device) if frames.temporal else None).clamp(0, 1)
+            mse += float(torch.mean((restored - y) ** 2))
+            ssim_sum += float(ssim(restored, y))
+        level_out = {"mse": mse / len(samples), "ssim": ssim_sum / len(samples), **frames.median[level]}
         level_out["psnr"] = psnr(level_out["mse"])
         level_out["median_psnr"] = psnr(level_out["median_mse"])
         out[str(level)] = level_out
@@ -214,6 +224,7 @@ class _Restorer:
         self.cfg, self.net, self.model, self.optimizer = cfg, net, model, optimizer
         self.scaler, self.amp_dtype, self.device = scaler, amp_dtype, device
         self.loss_fn = get_loss(cfg.loss)
+        self.val: ValidationFrames | None = None
 
     def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
         batch = to_device(batch, self.device)
@@ -222,9 +233,9 @@ class _Restorer:
 
     def evaluate(self, step: int, epoch: int) -> tuple[float, dict[str, Any], dict[str, Any]]:
         cfg = self.cfg
-        metrics = validate(
-            self.model, cfg.data, self.model.temporal, self.device, cfg.val_frames, cfg.seed, cfg.attacks
-        )
+        if self.val is None:  # at the first validation, not at start-up (a resumed finished run has none)
+            self.val = ValidationFrames(cfg.data, self.model.temporal, cfg.val_frames, cfg.seed, cfg.attacks)
+        metrics = validate(self.model, self.val, self.device)
         # scored as the SSIM-MSE loss scores
         score = metrics["mean_1_4"]["mse"] + SSIM_WEIGHT * (1 - metrics["mean_1_4"]["ssim"])
         columns = {f"val{lv}_{m}": metrics[str(lv)][m] for lv, m in VAL_COLUMNS}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from driveguard import checkpoint
+from driveguard import checkpoint, seeds
 from driveguard.cli import main
 from driveguard.data import RestorationFrames
 from driveguard.loop import LAST, LOG
@@ -17,11 +17,13 @@ from driveguard.models import get_model
 from driveguard.train import (
     StepSampler,
     TrainConfig,
+    ValidationFrames,
     config_from_checkpoint,
     learning_rate,
     load_restorer,
     step_batches,
     train,
+    validate,
 )
 
 
@@ -113,6 +115,19 @@ def test_a_run_keeps_its_first_layer_and_one_saved_before_stem_loads_with_three_
     _, restorer, _ = load_restorer(old)
     assert restorer.stem == 1 and restorer.enc1.depthwise.out_channels == 3
     assert config_from_checkpoint(legacy).stem == 1
+
+
+def test_validation_frames_are_the_seeded_samples_made_once_and_only_the_model_changes(data):
+    frames = ValidationFrames(str(data), True, 3, seed=0)
+    seed = seeds.offset(0, seeds.TRAIN_VALIDATION)
+    fresh = RestorationFrames(data, "val", temporal=True, level=2, seed=seed, limit=3)
+    assert all(torch.equal(frames.samples[2][0][k], fresh[0][k]) for k in fresh[0])
+    torch.manual_seed(0)
+    a = validate(get_model("stae"), frames, torch.device("cpu"))
+    torch.manual_seed(1)
+    b = validate(get_model("stae"), frames, torch.device("cpu"))
+    assert a["2"]["median_psnr"] == b["2"]["median_psnr"] and a["2"]["psnr"] != b["2"]["psnr"]
+    assert a["0"]["median_psnr"] > a["4"]["median_psnr"]  # the median's figures per level, not one level's
 
 
 def test_checkpoints_hold_what_resuming_needs_and_metrics_per_level(data, tmp_path):
