@@ -37,7 +37,7 @@ help:
 	@echo "make test-all          the test suite including slow tests"
 	@echo "make lint              ruff, and the import contracts (lint-imports)"
 	@echo "make bench             frames per second of sim + render at 512x256 and 1024x512"
-	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); 25-35 min on 2 cores"
+	@echo "make train             train STAE (SSIM-MSE) on $(DATA) into $(RUN); 20-30 min on 2 cores"
 	@echo "make eval              segmentation model and attack detector (if missing), then every method on the test town -> $(RESULTS)"
 	@echo "make paper             the paper's 5 configurations + STAE under strong attacks + segmentation"
 	@echo "                       + evaluation under both profiles (resumable)"

@@ -4,10 +4,11 @@ glibc's malloc gives every allocation above its mmap threshold (which it raises 
 32 MiB) pages of its own, unmapped again when freed, and hands the free top of its heap back to
 the system above its trim threshold. A training step of a restorer at batch 8 allocates and
 frees full-resolution activations of 25-50 MiB each, so every step the kernel maps and zeroes
-those pages again: STAE at 256x128 crops spent about 40% of its time in page faults (1.2
-million in 13 steps). With mmap off and the trim threshold at its largest, freed memory stays
-in the heap and the next step takes it again: 1.6-1.7x the training images/s on 2 cores, the
-same as preloading tcmalloc, with no library to install.
+those pages again (STAE at 256x128 crops: 1.2 million page faults in a run of 13 steps).
+With mmap off and the trim threshold at its largest, freed memory stays in the heap and the
+next step takes it again: 1.3x the training images/s of `driveguard bench --train` on 2
+cores (1.6x for the step alone), as much as preloading tcmalloc gives, with no library to
+install; 3.5x STAE's frames/s at batch 8 in `driveguard bench`.
 
 The cost: a process keeps its peak memory until it exits. `DRIVEGUARD_MALLOC=system` leaves
 glibc as it is (to measure the difference, or where memory is short).
