@@ -22,7 +22,8 @@ from driveguard.train import StepSampler, autocast_dtype, cpu_has_bf16, step_bat
 
 
 def _malloc() -> str:
-    """How this process's freed memory is handled (driveguard.memory): keep or system."""
+    """Keep freed memory for reuse as the `driveguard` command does (driveguard.memory), so a
+    benchmark called from Python runs as the command's; which of keep or system is in force."""
     return "keep" if keep_freed_memory() else "system"
 
 

@@ -163,10 +163,8 @@ class PhaseTail(nn.Module):
         # the pixel shuffle as a transposed convolution of stride 2 whose 2x2 kernels pick one
         # phase each: the same numbers (each output is one input times 1), and ONNX Runtime
         # runs it in a quarter of the time of its DepthToSpace (0.3 against 1-1.5 ms a frame)
-        interleave = torch.zeros(12, 1, 2, 2)
-        for c in range(3):
-            for phase in range(4):
-                interleave[c * 4 + phase, 0, phase // 2, phase % 2] = 1.0
+        # (input channel c * 4 + phase, 1, row parity, column parity), for each of the 3 colours
+        interleave = torch.eye(4).reshape(4, 1, 2, 2).repeat(3, 1, 1, 1)
         self.register_buffer("interleave", interleave.to(head.weight.device), persistent=False)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
