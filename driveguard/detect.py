@@ -341,8 +341,12 @@ def detection_report(
     device: str = "cpu",
 ) -> dict[str, Any]:
     """AUROC clean-vs-level on the test town: per level for the profile's own attacks, and
-    per level and kind of attack; level accuracy and the clean frames flagged."""
-    clean_set = RestorationFrames(data, "test", level=0, seed=seed, limit=frames, attacks=profile)
+    per level and kind of attack; level accuracy and the clean frames flagged. The frames are
+    `driveguard eval`'s own (those with a previous frame, for STAE), so the clean frames it
+    flags are the ones a gated row restores at level 0."""
+    clean_set = RestorationFrames(
+        data, "test", temporal=True, level=0, seed=seed, limit=frames, attacks=profile
+    )
     n = min(frames, len(clean_set))
     cleans = [clean_set[i]["clean"].numpy().transpose(1, 2, 0) for i in range(n)]
 
@@ -361,7 +365,9 @@ def detection_report(
     }
     rng = seeds.stream(seed, seeds.DETECT_KINDS)
     for level in LEVELS[1:]:
-        attacked = RestorationFrames(data, "test", level=level, seed=seed, limit=frames, attacks=profile)
+        attacked = RestorationFrames(
+            data, "test", temporal=True, level=level, seed=seed, limit=frames, attacks=profile
+        )
         images = [attacked[i]["degraded"].numpy().transpose(1, 2, 0) for i in range(n)]
         p, est = scores(images)
         out["profile"][level] = auroc(clean_p, p)

@@ -72,8 +72,12 @@ def test_eval_with_a_detector_adds_gated_rows_and_auroc(detector_run):
                       device="cpu", detector=str(root / "det"))  # fmt: skip
     assert report["methods"][-1] == "STAE(SSIM-MSE) gated"
     gated, clean = report["per_level"]["STAE(SSIM-MSE) gated"][0], report["per_level"]["unguarded"][0]
-    flagged = report["detection"]["clean_flagged"]
-    if flagged == 0:  # no clean frame flagged: the gated row leaves level 0 untouched
+    # the report scores the evaluation's own frames: the clean ones it flags are the ones the
+    # gated row restores at level 0, the others pass unchanged
+    detection = report["detection"]
+    assert detection["frames"] == gated["frames"] == 3
+    assert gated["unchanged_frames"] == 3 - round(detection["clean_flagged"] * 3)
+    if gated["unchanged_frames"] == 3:
         assert gated["pixel_accuracy"] == clean["pixel_accuracy"] and gated["mse"] == 0
     assert set(report["detection"]["kinds"][2]) == {"gaussian", "speckle", "salt_pepper", "poisson",
                                                     "hlines", "vlines", "stacked", "blank"}  # fmt: skip
