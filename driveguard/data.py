@@ -222,6 +222,17 @@ class RestorationFrames(_Frames):
         return frames
 
 
+def evaluation_frames(
+    root, level: int, *, seed: int, frames: int, attacks: str | Profile
+) -> RestorationFrames:
+    """The test town's whole frames at `level` that `driveguard eval` scores, each with its
+    previous frame (for STAE): its rows, gated ones included, and its detection report read
+    these, so a clean frame the detector flags is one a gated row restores."""
+    return RestorationFrames(
+        root, "test", temporal=True, level=level, seed=seed, limit=frames, attacks=attacks
+    )
+
+
 CITYSCAPES_FOLDERS = ("leftImg8bit_sequence", "leftImg8bit")
 CITYSCAPES_SPLITS = {"train": "train", "val": "val", "test": "test"}
 

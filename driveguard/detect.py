@@ -35,7 +35,7 @@ from torch.nn import functional as F
 
 from driveguard import checkpoint, seeds
 from driveguard.config import DetectConfig
-from driveguard.data import RestorationFrames
+from driveguard.data import RestorationFrames, evaluation_frames
 from driveguard.degrade import ARTIFACTS, DEFAULT_PROFILE, LEVELS, NOISES, Attack, get_profile, sample_attack
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 
@@ -341,12 +341,9 @@ def detection_report(
     device: str = "cpu",
 ) -> dict[str, Any]:
     """AUROC clean-vs-level on the test town: per level for the profile's own attacks, and
-    per level and kind of attack; level accuracy and the clean frames flagged. The frames are
-    `driveguard eval`'s own (those with a previous frame, for STAE), so the clean frames it
-    flags are the ones a gated row restores at level 0."""
-    clean_set = RestorationFrames(
-        data, "test", temporal=True, level=0, seed=seed, limit=frames, attacks=profile
-    )
+    per level and kind of attack; level accuracy and the clean frames flagged, on
+    `driveguard eval`'s own frames (driveguard.data.evaluation_frames)."""
+    clean_set = evaluation_frames(data, 0, seed=seed, frames=frames, attacks=profile)
     n = min(frames, len(clean_set))
     cleans = [clean_set[i]["clean"].numpy().transpose(1, 2, 0) for i in range(n)]
 
@@ -365,9 +362,7 @@ def detection_report(
     }
     rng = seeds.stream(seed, seeds.DETECT_KINDS)
     for level in LEVELS[1:]:
-        attacked = RestorationFrames(
-            data, "test", temporal=True, level=level, seed=seed, limit=frames, attacks=profile
-        )
+        attacked = evaluation_frames(data, level, seed=seed, frames=frames, attacks=profile)
         images = [attacked[i]["degraded"].numpy().transpose(1, 2, 0) for i in range(n)]
         p, est = scores(images)
         out["profile"][level] = auroc(clean_p, p)

@@ -20,7 +20,7 @@ import torch
 from tqdm import tqdm
 
 from driveguard import plots, seeds
-from driveguard.data import RestorationFrames
+from driveguard.data import RestorationFrames, evaluation_frames
 from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
 from driveguard.detect import detection_report, format_detection, load_detector
 from driveguard.detect import predict as detect_predict
@@ -132,9 +132,7 @@ def evaluate(
     bar = tqdm(total=len(LEVELS) * frames, desc="eval", unit="frame", disable=None if progress else True)
     for level in LEVELS:
         bar.set_postfix(level=level)
-        test = RestorationFrames(
-            data, "test", temporal=True, level=level, seed=seed, limit=frames, attacks=profile
-        )
+        test = evaluation_frames(data, level, seed=seed, frames=frames, attacks=profile)
         sums = {m: {"mse": 0.0, "psnr": 0.0, "ssim": 0.0} for m in methods}
         # an unchanged frame's PSNR is infinite: the mean counts it as 100 dB, and the table gives
         # the mean over the other frames with the number of unchanged ones
