@@ -24,6 +24,8 @@ TRAIN_ARGS ?=
 SEG_ARGS ?=
 # epochs of each of make paper's six restorers (make train: driveguard train's default)
 PAPER_EPOCHS ?= 10
+# test processes for make test: one per core
+TEST_WORKERS ?= auto
 
 .DEFAULT_GOAL := help
 .PHONY: help setup system-deps browser-deps towns dataset train eval paper view bench test test-all lint clean distclean
@@ -111,12 +113,14 @@ eval: setup
 	$(if $(wildcard $(DETECT_RUN)/last.pt),,$(BIN)/driveguard train-detect --data $(DATA) --out $(DETECT_RUN))
 	$(BIN)/driveguard eval --data $(DATA) --runs $(RUN) --seg $(SEG_RUN) --detector $(DETECT_RUN) --out $(RESULTS)
 
+# One test process per core (pytest-xdist), each taking whole test files, so a module's
+# fixtures are built once; TEST_WORKERS=0 runs the suite in this process.
 test: setup
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 # The slow tests too; the browser test needs Playwright (the [browser] extra) and Chromium.
 test-all: setup browser-deps
-	$(BIN)/python -m pytest -m ""
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m ""
 
 browser-deps: setup
 	$(BIN)/python -m pip install --quiet -e '.[dev,browser]'
