@@ -50,12 +50,15 @@ def _geometry(rng: np.random.Generator, size: tuple[int, int], crop: tuple[int, 
 
 
 def _photometric(images: list[np.ndarray], rng: np.random.Generator, aug: Augment) -> list[np.ndarray]:
-    dh = rng.uniform(-aug.hue_deg, aug.hue_deg) / 2.0  # OpenCV hue is 0..180
+    """The same hue turn, saturation, value and gamma change for every image of a sample.
+    `images` are float32 RGB in [0, 1], for which OpenCV's hue is in degrees, 0-360 (it is
+    0-180 only for 8-bit images)."""
+    dh = rng.uniform(-aug.hue_deg, aug.hue_deg)
     ds, dv, gamma = rng.uniform(*aug.saturation), rng.uniform(*aug.value), rng.uniform(*aug.gamma)
     out = []
     for img in images:
         hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
-        hsv[..., 0] = (hsv[..., 0] + dh) % 180.0
+        hsv[..., 0] = (hsv[..., 0] + dh) % 360.0
         hsv[..., 1] = np.clip(hsv[..., 1] * ds, 0.0, 1.0)
         hsv[..., 2] = np.clip(hsv[..., 2] * dv, 0.0, 1.0)
         rgb = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)

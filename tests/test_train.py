@@ -11,7 +11,7 @@ import torch
 
 from driveguard import checkpoint, seeds
 from driveguard.cli import main
-from driveguard.data import RestorationFrames
+from driveguard.data import Augment, RestorationFrames, _photometric
 from driveguard.loop import LAST, LOG
 from driveguard.models import get_model
 from driveguard.train import (
@@ -148,6 +148,31 @@ def test_samples_are_seeded_and_pairs_come_from_one_episode(data):
     assert set(sa) == {"clean", "degraded", "previous", "level"} and sa["clean"].shape == (3, 32, 64)
     a.set_epoch(1)
     assert not torch.equal(a[2]["degraded"], sb["degraded"])
+
+
+def _hue_ring() -> np.ndarray:
+    """(1, 36, 3) float32 RGB: saturation and value 0.8 at every tenth degree of hue."""
+    import cv2
+
+    hsv = np.stack([np.arange(0, 360, 10), np.full(36, 0.8), np.full(36, 0.8)], axis=1)
+    return cv2.cvtColor(hsv[None].astype(np.float32), cv2.COLOR_HSV2RGB)
+
+
+def test_the_colour_augmentation_turns_every_hue_alike_and_keeps_blue_blue():
+    import cv2
+
+    ring = _hue_ring()
+    still = Augment(hue_deg=0.0, saturation=(1, 1), value=(1, 1), gamma=(1, 1))
+    (same,) = _photometric([ring], np.random.default_rng(0), still)
+    assert np.abs(same - ring).max() < 1e-5  # blues and purples included (hues above 180 degrees)
+    turn = Augment(hue_deg=20.0, saturation=(1, 1), value=(1, 1), gamma=(1, 1))
+    for seed in range(5):
+        out, twin = _photometric([ring, ring.copy()], np.random.default_rng(seed), turn)
+        assert np.array_equal(out, twin)  # one change for every image of a sample
+        before = cv2.cvtColor(ring, cv2.COLOR_RGB2HSV)[0, :, 0]
+        after = cv2.cvtColor(out, cv2.COLOR_RGB2HSV)[0, :, 0]
+        shift = (after - before + 180.0) % 360.0 - 180.0  # signed, in degrees
+        assert np.abs(shift - shift[0]).max() < 0.5 and abs(shift[0]) <= 20.0 + 1e-3
 
 
 def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
