@@ -195,6 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
             "schedule": dict(help="cosine: warm-up then cosine; paper: the paper's constant rate"),
             "warmup": WARMUP,
             "attacks": dict(help="attack profile"),
+            "clean": dict(type=float, metavar="SHARE", help="share of training samples left clean (level 0)"),
             "seed": dict(type=non_negative_int, help="seed of weights, crops and attacks"),
             "val_frames": dict(type=positive_int, metavar="N", help="val frames per level"),
             "device": DEVICE,

@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from driveguard.degrade import DEFAULT_PROFILE, get_profile
+from driveguard.degrade import CLEAN_SHARE, DEFAULT_PROFILE, get_profile
 
 MODEL_NAMES = ("ae", "scae", "stae")  # driveguard.models.MODELS
 LOSS_NAMES = ("mse", "ssim", "ssim-mse")  # driveguard.losses.LOSSES
@@ -47,6 +47,8 @@ class TrainConfig:
     warmup: float = 0.05
     # the attack profile (driveguard.degrade.PROFILES): paper or strong
     attacks: str = DEFAULT_PROFILE
+    # share of training samples left clean (level 0); the others are attacked at levels 1-4
+    clean: float = CLEAN_SHARE
     seed: int = 0
     # validation frames per level (evenly spaced over the val split)
     val_frames: int = 24
@@ -70,6 +72,8 @@ class TrainConfig:
         if self.precision not in PRECISIONS:
             raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
         _at_least(self, 1, "stem", "epochs", "batch_size", "val_frames")
+        if not 0.0 <= self.clean < 1.0:
+            raise ValueError(f"clean must be in [0, 1) (a share of the training samples), got {self.clean!r}")
         if self.workers is None:
             object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))
         _at_least(self, 0, "max_steps", "workers")

@@ -18,7 +18,16 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
-from driveguard.degrade import DEFAULT_PROFILE, LEVELS, Profile, degrade, degrade_pair, get_profile, to_float
+from driveguard.degrade import (
+    CLEAN_SHARE,
+    DEFAULT_PROFILE,
+    LEVELS,
+    Profile,
+    degrade,
+    degrade_pair,
+    get_profile,
+    to_float,
+)
 from simdata.dataset import SPLITS, Dataset
 
 
@@ -133,11 +142,14 @@ class _Frames(TorchDataset):
         seed: int,
         size: tuple[int, int],
         attacks: str | Profile = DEFAULT_PROFILE,
+        clean: float = CLEAN_SHARE,
     ) -> None:
         if level is not None and level not in LEVELS:
             raise ValueError(f"level must be one of {LEVELS}, got {level!r}")
+        if not 0.0 <= clean <= 1.0:
+            raise ValueError(f"clean must be a share in [0, 1], got {clean!r}")
         check_crop(crop, size)
-        self.size, self.attacks = size, get_profile(attacks)
+        self.size, self.attacks, self.clean = size, get_profile(attacks), clean
         self.temporal, self.crop, self.level, self.augment = temporal, crop, level, augment
         self.seed, self.epoch, self.aug = seed, 0, Augment()
 
@@ -164,9 +176,9 @@ class _Frames(TorchDataset):
                 frames = [f[y0 : y0 + self.crop[1], x0 : x0 + self.crop[0]] for f in frames]
         if self.augment:
             frames = _photometric(frames, rng, self.aug)
-        level = (
-            self.level if self.level is not None else (0 if rng.random() < 0.25 else int(rng.integers(1, 5)))
-        )
+        level = self.level
+        if level is None:
+            level = 0 if rng.random() < self.clean else int(rng.integers(1, 5))
         sample = {"clean": _tensor(frames[0]), "level": torch.tensor(level)}
         if self.temporal:
             previous, current, _ = degrade_pair(frames[1], frames[0], level, rng, self.attacks)
@@ -186,7 +198,8 @@ class RestorationFrames(_Frames):
         temporal: also give the previous frame (for STAE); samples start at each episode's
             second frame.
         crop: (W, H) of training crops; None keeps whole frames (evaluation).
-        level: a fixed attack level (evaluation); None draws 1 clean in 4, else levels 1-4.
+        level: a fixed attack level (evaluation); None draws level 0 for a share `clean` of
+            the samples (1 in 4 by default), else levels 1-4.
         augment: apply the training augmentation.
         seed: base seed of every random draw.
         limit: keep an evenly spaced subset of about this many frames (to evaluate on a subset).
@@ -207,11 +220,19 @@ class RestorationFrames(_Frames):
         limit: int | None = None,
         attacks: str | Profile = DEFAULT_PROFILE,
         cache: bool = False,
+        clean: float = CLEAN_SHARE,
     ) -> None:
         self.dataset, self.items, size = load_split(root, split, first=1 if temporal else 0, limit=limit)
         self.cache = FrameCache(self.dataset, ("rgb",), enabled=cache)
         super().__init__(
-            temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size, attacks=attacks
+            temporal=temporal,
+            crop=crop,
+            level=level,
+            augment=augment,
+            seed=seed,
+            size=size,
+            attacks=attacks,
+            clean=clean,
         )
 
     def __len__(self) -> int:
@@ -262,6 +283,7 @@ class CityscapesFrames(_Frames):
         seed: int = 0,
         size: tuple[int, int] = (512, 256),
         attacks: str | Profile = DEFAULT_PROFILE,
+        clean: float = CLEAN_SHARE,
     ) -> None:
         if split not in CITYSCAPES_SPLITS:
             raise ValueError(f"unknown split {split!r}; use one of {tuple(CITYSCAPES_SPLITS)}")
@@ -273,7 +295,14 @@ class CityscapesFrames(_Frames):
                 "point --cityscapes at the folder that holds them"
             )
         super().__init__(
-            temporal=temporal, crop=crop, level=level, augment=augment, seed=seed, size=size, attacks=attacks
+            temporal=temporal,
+            crop=crop,
+            level=level,
+            augment=augment,
+            seed=seed,
+            size=size,
+            attacks=attacks,
+            clean=clean,
         )
         self.paths = sorted(folder.glob("*/*_leftImg8bit.png"))
         if not self.paths:

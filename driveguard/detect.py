@@ -36,7 +36,16 @@ from torch.nn import functional as F
 from driveguard import checkpoint, seeds
 from driveguard.config import DetectConfig
 from driveguard.data import RestorationFrames, evaluation_frames
-from driveguard.degrade import ARTIFACTS, DEFAULT_PROFILE, LEVELS, NOISES, Attack, get_profile, sample_attack
+from driveguard.degrade import (
+    ARTIFACTS,
+    CLEAN_SHARE,
+    DEFAULT_PROFILE,
+    LEVELS,
+    NOISES,
+    Attack,
+    get_profile,
+    sample_attack,
+)
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 
 THRESHOLD = 0.5  # P(attacked) above which a frame counts as attacked
@@ -192,7 +201,7 @@ def _batch(cleans: list[torch.Tensor], cfg: DetectConfig, step: int) -> tuple[to
     frames, levels = [], []
     for clean in cleans:
         image = clean.numpy().transpose(1, 2, 0)
-        level = 0 if rng.random() < 0.25 else int(rng.integers(1, 5))
+        level = 0 if rng.random() < CLEAN_SHARE else int(rng.integers(1, 5))
         if level and rng.random() < SINGLE_KIND_SHARE:
             kinds = attack_kinds(level, cfg.attacks)
             attack = kinds[str(rng.choice(list(kinds)))]

@@ -298,7 +298,9 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     amp_dtype = autocast_dtype(cfg.precision, device)
     scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
     temporal = model.temporal
-    sampling = dict(temporal=temporal, crop=cfg.crop, augment=True, seed=cfg.seed, attacks=cfg.attacks)
+    sampling = dict(
+        temporal=temporal, crop=cfg.crop, augment=True, seed=cfg.seed, attacks=cfg.attacks, clean=cfg.clean
+    )
     data = RestorationFrames(cfg.data, "train", cache=True, **sampling)
     if cfg.cityscapes:
         data = Joined([data, CityscapesFrames(cfg.cityscapes, "train", size=data.size, **sampling)])

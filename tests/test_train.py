@@ -150,6 +150,31 @@ def test_samples_are_seeded_and_pairs_come_from_one_episode(data):
     assert not torch.equal(a[2]["degraded"], sb["degraded"])
 
 
+def _levels(frames: RestorationFrames, epochs: int) -> list[int]:
+    levels = []
+    for epoch in range(epochs):
+        frames.set_epoch(epoch)
+        levels += [int(frames[i]["level"]) for i in range(len(frames))]
+    return levels
+
+
+def test_the_share_of_clean_samples_is_the_one_asked_and_a_checkpoint_keeps_it(data, tmp_path):
+    def frames(clean):
+        return RestorationFrames(data, "train", temporal=True, crop=(64, 32), augment=True, clean=clean)
+
+    assert set(_levels(frames(0.0), 8)) == {1, 2, 3, 4}
+    assert set(_levels(frames(1.0), 4)) == {0}
+    half, default = _levels(frames(0.5), 40), _levels(frames(0.25), 40)
+    assert 0.4 < half.count(0) / len(half) < 0.6 and 0.15 < default.count(0) / len(default) < 0.35
+    unset = RestorationFrames(data, "train", temporal=True, crop=(64, 32), augment=True)
+    assert default == _levels(unset, 40)  # the default is 1 in 4
+    train(_cfg(data, tmp_path / "run", model="ae", max_steps=1, clean=0.5), progress=False)
+    ckpt = checkpoint.load(tmp_path / "run" / LAST)
+    assert config_from_checkpoint(ckpt).clean == 0.5
+    legacy = {"config": {k: v for k, v in ckpt["config"].items() if k != "clean"}}
+    assert config_from_checkpoint(legacy).clean == 0.25  # runs from before --clean: 1 in 4
+
+
 def _hue_ring() -> np.ndarray:
     """(1, 36, 3) float32 RGB: saturation and value 0.8 at every tenth degree of hue."""
     import cv2
@@ -185,6 +210,7 @@ def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
         (["--data", str(data), "--schedule", "step"], "unknown schedule 'step'; valid: cosine, paper"),
         (["--data", str(data), "--precision", "fp8"], "unknown precision 'fp8'"),
         (["--data", str(data), "--warmup", "1.5"], "warmup must be a share of the steps"),
+        (["--data", str(data), "--clean", "1"], "clean must be in [0, 1)"),
     ]
     for args, message in cases:
         assert main(["train", *args, "--out", str(tmp_path / "r"), "-q", "--max-steps", "1"]) == 2
