@@ -72,8 +72,6 @@ class TrainConfig:
         if self.precision not in PRECISIONS:
             raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
         _at_least(self, 1, "stem", "epochs", "batch_size", "val_frames")
-        if not 0.0 <= self.clean < 1.0:
-            raise ValueError(f"clean must be in [0, 1) (a share of the training samples), got {self.clean!r}")
         if self.workers is None:
             object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))
         _at_least(self, 0, "max_steps", "workers")
@@ -83,6 +81,8 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if not 0.0 <= self.warmup < 1.0:
             raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
+        if not 0.0 <= self.clean < 1.0:
+            raise ValueError(f"clean must be in [0, 1) (a share of the training samples), got {self.clean!r}")
 
 
 @dataclass(frozen=True)

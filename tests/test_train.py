@@ -5,6 +5,7 @@ from __future__ import annotations
 import socket
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -177,15 +178,11 @@ def test_the_share_of_clean_samples_is_the_one_asked_and_a_checkpoint_keeps_it(d
 
 def _hue_ring() -> np.ndarray:
     """(1, 36, 3) float32 RGB: saturation and value 0.8 at every tenth degree of hue."""
-    import cv2
-
     hsv = np.stack([np.arange(0, 360, 10), np.full(36, 0.8), np.full(36, 0.8)], axis=1)
     return cv2.cvtColor(hsv[None].astype(np.float32), cv2.COLOR_HSV2RGB)
 
 
 def test_the_colour_augmentation_turns_every_hue_alike_and_keeps_blue_blue():
-    import cv2
-
     ring = _hue_ring()
     still = Augment(hue_deg=0.0, saturation=(1, 1), value=(1, 1), gamma=(1, 1))
     (same,) = _photometric([ring], np.random.default_rng(0), still)
@@ -284,8 +281,6 @@ def test_two_processes_under_torchrun_train_on_cpu(data, tmp_path):
 
 def _cityscapes(root: Path) -> Path:
     """A tiny folder in Cityscapes' sequence layout: one city, one 3-frame snippet."""
-    import cv2
-
     folder = root / "leftImg8bit_sequence" / "train" / "aachen"
     folder.mkdir(parents=True)
     for frame in (19, 20, 21):
