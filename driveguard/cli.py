@@ -237,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
             ),
             "colour": dict(
                 type=float,
-                help="probability of a hue turn and saturation change per training crop (0: none)",
+                help="probability of a saturation change and small hue turn per training crop (0: none)",
             ),
             "zoom": dict(
                 type=float,

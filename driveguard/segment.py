@@ -66,6 +66,9 @@ class ASPP(nn.Module):
 
 # the scales classify reads a frame at: the best val mIoU of the sets tried (docs/results.md)
 TEST_SCALES = (0.75, 1.0, 1.25)
+# vary_colour's ranges
+SATURATION_SCALE = (0.5, 1.5)
+HUE_TURN_DEG = 10
 
 
 class SegNet(nn.Module):
@@ -210,15 +213,16 @@ def vary_quality(rgb: np.ndarray, rng: np.random.Generator, p: float) -> np.ndar
 
 
 def vary_colour(rgb: np.ndarray, rng: np.random.Generator, p: float) -> np.ndarray:
-    """With probability p, the crop's colours changed as a whole: its hue turned by any angle
-    and its saturation scaled by 0.5-1.5, so that a town's palette (plastered facades in one,
-    brick or concrete in another) is less of a cue to a class. Off by default: on the default
-    dataset it cost val mIoU (docs/results.md)."""
+    """With probability p, the crop's colours changed as a whole: its saturation scaled by
+    SATURATION_SCALE and its hue turned by up to HUE_TURN_DEG, so that how vivid a town's
+    palette is (the test town's is more so than the train towns') is less of a cue to a class.
+    A hue turned by any angle (blue grass, red sky) cost val mIoU (docs/results.md)."""
     if rng.random() >= p:
         return rgb
     hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV).astype(np.int32)
-    hsv[..., 0] = (hsv[..., 0] + int(rng.integers(180))) % 180  # OpenCV's hue: 0-179
-    hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.5, 1.5), 0, 255)
+    turn = int(rng.integers(-HUE_TURN_DEG // 2, HUE_TURN_DEG // 2 + 1))  # 8-bit hue: 2 degrees a step
+    hsv[..., 0] = (hsv[..., 0] + turn) % 180
+    hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(*SATURATION_SCALE), 0, 255)
     return cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB)
 
 

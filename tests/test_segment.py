@@ -151,18 +151,33 @@ def test_quality_changes_are_seeded_and_only_under_training(data):
     assert torch.equal(still[0]["rgb"], SegFrames(data, "val")[0]["rgb"])
 
 
-def test_colour_changes_are_seeded_keep_brightness_and_only_under_training(data):
-    from driveguard.segment import SegFrames, vary_colour
+def test_colour_changes_are_seeded_keep_brightness_turn_hue_a_little_and_only_under_training(data):
+    import cv2
+
+    from driveguard.segment import HUE_TURN_DEG, SATURATION_SCALE, SegFrames, vary_colour
 
     image = np.random.default_rng(0).integers(0, 256, (32, 64, 3), dtype=np.uint8)
     turned = vary_colour(image, np.random.default_rng(5), 1.0)
     assert np.array_equal(turned, vary_colour(image, np.random.default_rng(5), 1.0))
     assert turned.shape == image.shape and turned.dtype == np.uint8
     assert np.array_equal(vary_colour(image, np.random.default_rng(5), 0.0), image)
-    # the colours move (by a seeded angle); each pixel's value (its largest channel) stays
-    turns = [vary_colour(image, np.random.default_rng(seed), 1.0) for seed in range(8)]
-    assert max(np.abs(t.astype(int) - image).mean() for t in turns) > 40
-    assert all(np.abs(t.max(axis=2).astype(int) - image.max(axis=2)).max() <= 2 for t in turns)
+    # each pixel's value (its largest channel) stays; vivid pixels' hue turns by at most
+    # HUE_TURN_DEG / 2 and their saturation scales within SATURATION_SCALE, by a seeded amount
+    hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV).astype(int)
+    vivid = (hsv[..., 1] > 120) & (hsv[..., 2] > 120)
+    hue_turns, saturation_scales = [], []
+    for seed in range(12):
+        t = vary_colour(image, np.random.default_rng(seed), 1.0)
+        assert np.abs(t.max(axis=2).astype(int) - image.max(axis=2)).max() <= 2
+        out = cv2.cvtColor(t, cv2.COLOR_RGB2HSV).astype(int)
+        turn = (out[..., 0] - hsv[..., 0] + 90) % 180 - 90  # 8-bit hue: 2 degrees a step
+        assert np.abs(turn[vivid]).max() <= HUE_TURN_DEG // 2 + 1
+        hue_turns.append(np.median(turn[vivid]))
+        unclipped = vivid & (out[..., 1] < 250)
+        scale = np.median(out[..., 1][unclipped] / hsv[..., 1][unclipped])
+        assert SATURATION_SCALE[0] - 0.02 <= scale <= SATURATION_SCALE[1] + 0.02
+        saturation_scales.append(scale)
+    assert len(set(hue_turns)) > 3 and max(saturation_scales) - min(saturation_scales) > 0.3
     plain = SegFrames(data, "train", crop=(64, 32), augment=True, seed=1)
     varied = SegFrames(data, "train", crop=(64, 32), augment=True, seed=1, colour=1.0)
     assert torch.equal(plain[0]["labels"], varied[0]["labels"])
