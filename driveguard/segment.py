@@ -13,10 +13,11 @@ crops at a scale drawn from [1/2, 2] (DeepLab's own augmentation: a facade that 
 the frame in a narrow street is then no new sight), and half the crops blurred and half given
 another contrast (vary_quality), the ordinary augmentation a model trained on a large varied
 dataset has had: without it, the model reads any softening of a frame (a restorer's, a
-filter's) as a change of class. It reads a frame as DeepLab is evaluated, averaging the
-log-probabilities of the frame and of its mirror image at three scales, with the class weights'
-tilt toward rare classes half taken back out (class_prior): weighted training over-predicts
-the rare classes.
+filter's) as a change of class; and half the crops given another saturation and a slightly
+turned hue (vary_colour), so that how vivid a town is painted is no cue to a class. It reads
+a frame as DeepLab is evaluated, averaging the log-probabilities of the frame and of its
+mirror image at three scales, with the class weights' tilt toward rare classes half taken
+back out (class_prior): weighted training over-predicts the rare classes.
 """
 
 from __future__ import annotations
