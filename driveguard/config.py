@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from driveguard.degrade import CLEAN_SHARE, DEFAULT_PROFILE, get_profile
+from driveguard.degrade import DEFAULT_PROFILE, RESTORER_CLEAN_SHARE, get_profile
 
 MODEL_NAMES = ("ae", "scae", "stae")  # driveguard.models.MODELS
 LOSS_NAMES = ("mse", "ssim", "ssim-mse")  # driveguard.losses.LOSSES
@@ -48,7 +48,7 @@ class TrainConfig:
     # the attack profile (driveguard.degrade.PROFILES): paper or strong
     attacks: str = DEFAULT_PROFILE
     # share of training samples left clean (level 0); the others are attacked at levels 1-4
-    clean: float = CLEAN_SHARE
+    clean: float = RESTORER_CLEAN_SHARE
     seed: int = 0
     # validation frames per level (evenly spaced over the val split)
     val_frames: int = 24

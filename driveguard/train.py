@@ -24,7 +24,7 @@ from driveguard import checkpoint, seeds
 from driveguard.checkpoint import LAST
 from driveguard.config import TrainConfig
 from driveguard.data import CityscapesFrames, Joined, RestorationFrames
-from driveguard.degrade import DEFAULT_PROFILE
+from driveguard.degrade import CLEAN_SHARE, DEFAULT_PROFILE
 from driveguard.filters import get_filter
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
 from driveguard.losses import SSIM_WEIGHT, get_loss, psnr, ssim
@@ -114,9 +114,10 @@ def step_batches(data, sampler: StepSampler, workers: int):
 
 def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
     """The TrainConfig a checkpoint was trained with. Checkpoints from before attack profiles
-    and schedules were trained under the `strong` attacks at the paper's constant rate, and
-    those from before `stem` with a 3-channel first layer."""
-    saved = {"attacks": "strong", "schedule": "paper", "stem": 1, **ckpt["config"]}
+    and schedules were trained under the `strong` attacks at the paper's constant rate, those
+    from before `stem` with a 3-channel first layer, and those from before `clean` with 1
+    clean sample in 4."""
+    saved = {"attacks": "strong", "schedule": "paper", "stem": 1, "clean": CLEAN_SHARE, **ckpt["config"]}
     saved["crop"] = tuple(saved["crop"])
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     return TrainConfig(**{k: v for k, v in saved.items() if k in known})
