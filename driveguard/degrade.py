@@ -31,8 +31,8 @@ import numpy as np
 LEVELS = (0, 1, 2, 3, 4)
 # share of training samples left clean (level 0): the detector's, and RestorationFrames' default
 CLEAN_SHARE = 0.25
-# the restorers' (`driveguard train --clean`; 1 in 4 until the twentieth session): with 0.35
-# a restorer greys a clean frame less (make train's test level-0 PSNR 31.84 -> 33.05 dB)
+# the restorers' (`driveguard train --clean`; 1 in 4 before 2026-12-22): with 0.35 a restorer
+# greys a clean frame less (make train's test level-0 PSNR 31.84 -> 33.05 dB, docs/results.md)
 RESTORER_CLEAN_SHARE = 0.35
 SALT_PEPPER = (0.0, 0.1, 0.2, 0.3, 0.4)
 SIGMA2_PAPER = (0.0, 1.0, 4.0, 9.0, 16.0)

@@ -162,7 +162,8 @@ def test_colour_changes_are_seeded_keep_brightness_turn_hue_a_little_and_only_un
     assert turned.shape == image.shape and turned.dtype == np.uint8
     assert np.array_equal(vary_colour(image, np.random.default_rng(5), 0.0), image)
     # each pixel's value (its largest channel) stays; vivid pixels' hue turns by at most
-    # HUE_TURN_DEG / 2 and their saturation scales within SATURATION_SCALE, by a seeded amount
+    # HUE_TURN_DEG / 2 steps of OpenCV's 8-bit hue (HUE_TURN_DEG degrees) and their saturation
+    # scales within SATURATION_SCALE, by a seeded amount
     hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV).astype(int)
     vivid = (hsv[..., 1] > 120) & (hsv[..., 2] > 120)
     hue_turns, saturation_scales = [], []
