@@ -182,6 +182,11 @@ def build_parser() -> argparse.ArgumentParser:
             "out": OUT,
             "model": dict(help="ae, scae or stae"),
             "loss": dict(help="mse, ssim or ssim-mse"),
+            "block_mse": dict(
+                type=float,
+                metavar="W",
+                help="add W x the MSE of 8x8 block means to the loss (holds flat colours; 0: none)",
+            ),
             "stem": dict(
                 type=positive_int,
                 metavar="N",

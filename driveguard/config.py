@@ -31,6 +31,9 @@ class TrainConfig:
     out: str
     model: str = "stae"
     loss: str = "ssim-mse"
+    # weight of an MSE between 8x8 block means added to the loss (driveguard.losses.block_mse):
+    # it holds the colour of flat regions, which the SSIM term lets grey; 0: the loss alone
+    block_mse: float = 0.0
     # depthwise filters per RGB channel in the first layer (driveguard.models.STEM)
     stem: int = 8
     epochs: int = 24
@@ -81,6 +84,8 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if not 0.0 <= self.warmup < 1.0:
             raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
+        if not self.block_mse >= 0.0:
+            raise ValueError(f"block_mse must be >= 0 (a weight; 0: none), got {self.block_mse!r}")
         if not 0.0 <= self.clean < 1.0:
             raise ValueError(f"clean must be in [0, 1) (a share of the training samples), got {self.clean!r}")
 

@@ -35,11 +35,28 @@ def ssim_mse_loss(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 LOSSES = {"mse": mse_loss, "ssim": ssim_loss, "ssim-mse": ssim_mse_loss}
 
+# side of the blocks whose mean colours block_mse compares
+BLOCK = 8
 
-def get_loss(name: str):
+
+def block_mse(x: torch.Tensor, y: torch.Tensor, block: int = BLOCK) -> torch.Tensor:
+    """MSE between the means of `block` x `block` tiles: the colour and brightness of flat
+    regions, which SSIM's luminance term hardly sees (0.99 for a mean of 0.7 against 0.8)."""
+    return F.mse_loss(F.avg_pool2d(x, block, ceil_mode=True), F.avg_pool2d(y, block, ceil_mode=True))
+
+
+def get_loss(name: str, block_weight: float = 0.0):
+    """The loss `name`, plus `block_weight` x block_mse when it is positive."""
     if name not in LOSSES:
         raise ValueError(f"unknown loss {name!r}; valid: {', '.join(LOSSES)}")
-    return LOSSES[name]
+    base = LOSSES[name]
+    if block_weight <= 0:
+        return base
+
+    def loss(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return base(x, y) + block_weight * block_mse(x, y)
+
+    return loss
 
 
 def psnr(mse: float) -> float:

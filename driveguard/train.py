@@ -224,7 +224,7 @@ class _Restorer:
     def __init__(self, cfg: TrainConfig, net, model, optimizer, scaler, amp_dtype, device) -> None:
         self.cfg, self.net, self.model, self.optimizer = cfg, net, model, optimizer
         self.scaler, self.amp_dtype, self.device = scaler, amp_dtype, device
-        self.loss_fn = get_loss(cfg.loss)
+        self.loss_fn = get_loss(cfg.loss, cfg.block_mse)
         self.val: ValidationFrames | None = None
 
     def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
@@ -356,6 +356,8 @@ def load_restorer(run: Path, device: torch.device | str = "cpu"):
         )
     model = get_model(ckpt["model_name"], **model_args(ckpt)).to(device)
     model.load_state_dict(ckpt["model"])
-    loss = ckpt["config"]["loss"]
-    name = f"{ckpt['model_name'].upper()}({LOSS_NAMES.get(loss, loss)})"
-    return name, model.eval(), config_from_checkpoint(ckpt).attacks
+    cfg = config_from_checkpoint(ckpt)
+    loss = LOSS_NAMES.get(cfg.loss, cfg.loss)
+    if cfg.block_mse > 0:
+        loss += f" + {cfg.block_mse:g} block-MSE"
+    return f"{ckpt['model_name'].upper()}({loss})", model.eval(), cfg.attacks

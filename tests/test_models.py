@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from driveguard.config import TrainConfig
-from driveguard.losses import SSIM_WEIGHT, get_loss, ssim, ssim_mse_loss
+from driveguard.losses import SSIM_WEIGHT, block_mse, get_loss, ssim, ssim_mse_loss
 from driveguard.models import MODELS, STEM, InferenceGraph, count_parameters, get_model, multiply_adds
 
 
@@ -83,6 +83,19 @@ def test_ssim_and_ssim_mse_match_their_definitions():
     expected = np.mean([_reference_ssim(x[c].astype(np.float64), y[c].astype(np.float64)) for c in range(3)])
     measured = float(ssim(torch.from_numpy(x)[None], torch.from_numpy(y)[None]))
     assert measured == pytest.approx(expected, abs=1e-5)
+
+
+def test_block_mse_sees_a_flat_colour_cast_and_not_zero_mean_texture():
+    clean = torch.rand(2, 3, 32, 48, generator=torch.Generator().manual_seed(0)) * 0.5 + 0.25
+    cast = clean + torch.tensor([0.1, -0.05, 0.0]).view(1, 3, 1, 1)  # a colour cast
+    assert float(block_mse(cast, clean)) == pytest.approx((0.1**2 + 0.05**2) / 3, rel=1e-4)
+    checker = (torch.arange(32).view(-1, 1) + torch.arange(48)) % 2 * 0.2 - 0.1  # zero mean per 8x8 block
+    textured = clean + checker
+    assert float(block_mse(textured, clean)) < 1e-10 < float(torch.mean((textured - clean) ** 2))
+    # added to the loss with its weight; weight 0 is the loss alone
+    assert get_loss("ssim-mse", 0.0) is ssim_mse_loss
+    added = get_loss("ssim-mse", 5.0)(cast, clean) - ssim_mse_loss(cast, clean)
+    assert float(added) == pytest.approx(5.0 * float(block_mse(cast, clean)), rel=1e-4)
 
 
 @pytest.mark.parametrize("name, message", [("vit", "unknown model 'vit'"), ("l1", "unknown loss 'l1'")])

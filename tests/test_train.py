@@ -118,6 +118,14 @@ def test_a_run_keeps_its_first_layer_and_one_saved_before_stem_loads_with_three_
     assert config_from_checkpoint(legacy).stem == 1
 
 
+def test_a_run_with_the_block_term_saves_it_and_is_named_by_it(data, tmp_path):
+    train(_cfg(data, tmp_path / "run", max_steps=1, block_mse=4.0), progress=False)
+    assert config_from_checkpoint(checkpoint.load(tmp_path / "run" / LAST)).block_mse == 4.0
+    assert load_restorer(tmp_path / "run")[0] == "STAE(SSIM-MSE + 4 block-MSE)"
+    train(_cfg(data, tmp_path / "plain", max_steps=1), progress=False)
+    assert load_restorer(tmp_path / "plain")[0] == "STAE(SSIM-MSE)"
+
+
 def test_validation_frames_are_the_seeded_samples_made_once_and_only_the_model_changes(data):
     frames = ValidationFrames(str(data), True, 3, seed=0)
     seed = seeds.offset(0, seeds.TRAIN_VALIDATION)
@@ -208,6 +216,7 @@ def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
         (["--data", str(data), "--precision", "fp8"], "unknown precision 'fp8'"),
         (["--data", str(data), "--warmup", "1.5"], "warmup must be a share of the steps"),
         (["--data", str(data), "--clean", "1"], "clean must be in [0, 1)"),
+        (["--data", str(data), "--block-mse", "-1"], "block_mse must be >= 0 (a weight; 0: none), got -1.0"),
     ]
     for args, message in cases:
         assert main(["train", *args, "--out", str(tmp_path / "r"), "-q", "--max-steps", "1"]) == 2
@@ -349,8 +358,8 @@ def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(data, tmp_
 
     real = train_module.get_loss
 
-    def nan_after_one_step(name):
-        loss_fn, calls = real(name), [0]
+    def nan_after_one_step(name, *weights):
+        loss_fn, calls = real(name, *weights), [0]
 
         def poisoned(x, y):
             calls[0] += 1
