@@ -1,9 +1,9 @@
 """`driveguard eval`: every method on the test town at levels 0-4, in the paper's Table 2 layout.
 
 Methods: the attacked frame as it is (unguarded), the classic filters (parameters chosen
-on the val town), and every trained restorer given. For each, per level: MSE, PSNR and
-SSIM per frame, averaged; and the segmentation model's pixel accuracy and mean IoU from one
-confusion matrix over all the level's frames.
+on the val town), and every trained restorer given. For each, per level: MSE, PSNR, SSIM
+and the share of colour kept per frame, averaged; and the segmentation model's pixel
+accuracy and mean IoU from one confusion matrix over all the level's frames.
 """
 
 from __future__ import annotations
@@ -33,6 +33,9 @@ from simdata.classes import CLASSES, colorize
 
 LEVELS = (0, 1, 2, 3, 4)
 METRICS = ("mse", "psnr", "ssim", "pixel_accuracy", "miou")
+# per frame, averaged over a level: METRICS' first three and the share of colour kept
+# (driveguard.metrics.colour_kept; 1 is best, so not among the metrics a method wins on)
+IMAGE_METRICS = ("mse", "psnr", "ssim", "colour")
 
 # The paper's Table 2 (its own data: Cityscapes and CARLA, averaged over its noise levels;
 # segmentation on CARLA): MSE, PSNR, SSIM, pixel accuracy, IoU. Shown beside ours for reference.
@@ -133,7 +136,7 @@ def evaluate(
     for level in LEVELS:
         bar.set_postfix(level=level)
         test = evaluation_frames(data, level, seed=seed, frames=frames, attacks=profile)
-        sums = {m: {"mse": 0.0, "psnr": 0.0, "ssim": 0.0} for m in methods}
+        sums = {m: dict.fromkeys(IMAGE_METRICS, 0.0) for m in methods}
         # an unchanged frame's PSNR is infinite: the mean counts it as 100 dB, and the table gives
         # the mean over the other frames with the number of unchanged ones
         unchanged = dict.fromkeys(methods, 0)
@@ -154,7 +157,7 @@ def evaluate(
                     outputs[f"{name} gated"] = outputs[name] if flagged else degraded
             for name, img in outputs.items():
                 m = image_metrics(img.astype(np.float32), clean)
-                for k in ("mse", "psnr", "ssim"):
+                for k in IMAGE_METRICS:
                     sums[name][k] += m[k] if np.isfinite(m[k]) else 100.0
                 unchanged[name] += not np.isfinite(m["psnr"])
                 confusion[name].add(truth, predict(segnet, img, dev))
@@ -175,7 +178,8 @@ def evaluate(
     bar.close()
     grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed, profile))
     summary = {
-        m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in METRICS} for m in methods
+        m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in (*METRICS, "colour")}
+        for m in methods
     }
     clean_miou = results["unguarded"][0]["miou"]
     for m in methods:
@@ -280,10 +284,10 @@ def _blank_row(
 def _write_csv(path: Path, results: dict[str, dict[int, dict[str, float]]]) -> None:
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(["method", "level", *METRICS])
+        w.writerow(["method", "level", *METRICS, "colour"])
         for method, levels in results.items():
             for level, m in levels.items():
-                w.writerow([method, level, *(f"{m[k]:.6f}" for k in METRICS)])
+                w.writerow([method, level, *(f"{m[k]:.6f}" for k in (*METRICS, "colour"))])
 
 
 def label(method: str, report: dict[str, Any]) -> str:
@@ -317,7 +321,9 @@ def _table(report: dict[str, Any]) -> str:
         "Filters are named with the parameters chosen on the val town. PSNR ∞: the frame is unchanged "
         "(the unguarded clean frame, or a gated row's unflagged frame). Where some frames of a level are "
         "unchanged, its PSNR is the mean over the others; the means over levels 1-4 and results.json's "
-        "`psnr` count an unchanged frame as 100 dB (`psnr_changed` and `unchanged_frames` beside it).",
+        "`psnr` count an unchanged frame as 100 dB (`psnr_changed` and `unchanged_frames` beside it). "
+        "Colour kept, in the tables per level: the least-squares slope of a frame's chroma (8x8 block "
+        "means less their grey) on the clean frame's; 1 keeps its colour, 0.8 greys it by a fifth.",
         "",
         "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU | mIoU drop from clean "
         "| paper MSE | paper PSNR | paper SSIM | paper pixel accuracy | paper IoU |",
@@ -341,13 +347,13 @@ def _table(report: dict[str, Any]) -> str:
             "",
             f"## Level {level}",
             "",
-            "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU |",
-            "|---|---|---|---|---|---|",
+            "| method | MSE | PSNR | SSIM | colour kept | pixel accuracy | mIoU |",
+            "|---|---|---|---|---|---|---|",
         ]
         for m in report["methods"]:
             r = report["per_level"][m][level]
             lines.append(
-                f"| {label(m, report)} | {r['mse']:.4f} | {_psnr(r)} | {r['ssim']:.4f} | "
+                f"| {label(m, report)} | {r['mse']:.4f} | {_psnr(r)} | {r['ssim']:.4f} | {r['colour']:.2f} | "
                 f"{r['pixel_accuracy']:.4f} | {r['miou']:.4f} |"
             )
     lines += ["", *_class_iou_table(report)]

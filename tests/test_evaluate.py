@@ -63,7 +63,8 @@ def test_eval_writes_the_table_json_csv_and_grid(runs):
     # filters are named with their parameters; an unchanged frame's PSNR is shown as infinite
     row = next(line for line in table.splitlines() if line.startswith("| median (ksize="))
     level0 = table[table.index("## Level 0") :]
-    assert "| unguarded | 0.0000 | ∞ | 1.0000 |" in level0
+    assert "| unguarded | 0.0000 | ∞ | 1.0000 | 1.00 |" in level0
+    assert unguarded[0]["colour"] == 1.0 and "colour" in report["mean_levels_1_4"]["STAE(SSIM-MSE)"]
     # per-class IoU: the classes of the test frames, whose mean is the mIoU; the road users' table
     for method in report["methods"]:
         iou = report["per_level"][method][0]["class_iou"]

@@ -7,7 +7,7 @@ import pytest
 
 from driveguard.degrade import Attack
 from driveguard.filters import FILTERS, choose_parameters, get_filter
-from driveguard.metrics import Confusion, image_metrics, relative_drop
+from driveguard.metrics import Confusion, colour_kept, image_metrics, relative_drop
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +40,21 @@ def test_image_metrics_of_identical_frames(frames):
     clean, _, _ = frames
     m = image_metrics(clean, clean)
     assert m["mse"] == 0 and m["psnr"] == float("inf") and m["ssim"] == pytest.approx(1.0, abs=1e-5)
+
+
+def test_colour_kept_is_the_share_of_chroma_a_frame_keeps():
+    rng = np.random.default_rng(0)
+    clean = (0.2 + 0.6 * rng.random((32, 48, 3))).astype(np.float32)
+    grey = clean.mean(axis=2, keepdims=True)
+    assert colour_kept(clean, clean) == pytest.approx(1.0)
+    assert colour_kept(grey + 0.8 * (clean - grey), clean) == pytest.approx(0.8)  # greyed by a fifth
+    assert colour_kept(clean * 0 + grey, clean) == pytest.approx(0.0)  # all grey
+    assert colour_kept(clean + 0.05, clean) == pytest.approx(1.0)  # brighter, the same colour
+    # zero-mean texture inside each 8x8 block leaves the block colours alone
+    checker = ((np.arange(32)[:, None] + np.arange(48)) % 2 * 0.2 - 0.1)[..., None] * np.array([1, -1, 0])
+    assert colour_kept((clean + checker).astype(np.float32), clean) == pytest.approx(1.0)
+    assert colour_kept(np.full((16, 16, 3), 0.5, np.float32), np.full((16, 16, 3), 0.3, np.float32)) == 1.0
+    assert image_metrics(clean, clean)["colour"] == pytest.approx(1.0)
 
 
 def test_confusion_matrix_accuracy_and_iou():
