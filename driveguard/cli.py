@@ -20,6 +20,15 @@ from simdata.flags import (
     with_defaults_shown,
 )
 
+def float_range(text: str) -> tuple[float, float]:
+    """argparse type: LO,HI, such as 0.8,1.6."""
+    try:
+        low, high = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI such as 0.8,1.6, got {text!r}") from None
+    return low, high
+
+
 # flags that several commands share (their defaults come from each command's config)
 DATA = dict(metavar="DIR", help="a dataset made by `simdata generate`")
 OUT = dict(metavar="RUN_DIR", help="folder for checkpoints and the log")
@@ -201,6 +210,11 @@ def build_parser() -> argparse.ArgumentParser:
             "warmup": WARMUP,
             "attacks": dict(help="attack profile"),
             "clean": dict(type=float, metavar="SHARE", help="share of training samples left clean (level 0)"),
+            "saturation": dict(
+                type=float_range,
+                metavar="LO,HI",
+                help="scale each training sample's saturation by a factor drawn from LO-HI",
+            ),
             "seed": dict(type=non_negative_int, help="seed of weights, crops and attacks"),
             "val_frames": dict(type=positive_int, metavar="N", help="val frames per level"),
             "device": DEVICE,

@@ -52,6 +52,10 @@ class TrainConfig:
     attacks: str = DEFAULT_PROFILE
     # share of training samples left clean (level 0); the others are attacked at levels 1-4
     clean: float = RESTORER_CLEAN_SHARE
+    # each training sample's saturation is scaled by a factor drawn from this range; up to
+    # x1.6 since 2026-12-22 (x1.2 before): the test town is twice as colourful as the val
+    # town, and the restorer trained on duller towns greyed it (docs/results.md)
+    saturation: tuple[float, float] = (0.8, 1.6)
     seed: int = 0
     # validation frames per level (evenly spaced over the val split)
     val_frames: int = 24
@@ -86,6 +90,9 @@ class TrainConfig:
             raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
         if not self.block_mse >= 0.0:
             raise ValueError(f"block_mse must be >= 0 (a weight; 0: none), got {self.block_mse!r}")
+        low, high = self.saturation
+        if not 0.0 < low <= high:
+            raise ValueError(f"saturation must be a range LO,HI with 0 < LO <= HI, got {low:g},{high:g}")
         if not 0.0 <= self.clean < 1.0:
             raise ValueError(f"clean must be in [0, 1) (a share of the training samples), got {self.clean!r}")
 

@@ -38,6 +38,7 @@ class Augment:
     rotation_deg: float = 5.0
     zoom: tuple[float, float] = (1.0, 1.2)
     hue_deg: float = 6.0
+    # the restorer's training sets its own (TrainConfig.saturation)
     saturation: tuple[float, float] = (0.8, 1.2)
     value: tuple[float, float] = (0.8, 1.2)
     gamma: tuple[float, float] = (0.8, 1.25)
@@ -143,6 +144,7 @@ class _Frames(TorchDataset):
         size: tuple[int, int],
         attacks: str | Profile = DEFAULT_PROFILE,
         clean: float = CLEAN_SHARE,
+        aug: Augment | None = None,
     ) -> None:
         if level is not None and level not in LEVELS:
             raise ValueError(f"level must be one of {LEVELS}, got {level!r}")
@@ -151,7 +153,7 @@ class _Frames(TorchDataset):
         check_crop(crop, size)
         self.size, self.attacks, self.clean = size, get_profile(attacks), clean
         self.temporal, self.crop, self.level, self.augment = temporal, crop, level, augment
-        self.seed, self.epoch, self.aug = seed, 0, Augment()
+        self.seed, self.epoch, self.aug = seed, 0, aug or Augment()
 
     def set_epoch(self, epoch: int) -> None:
         """Draw new augmentations and attacks for another epoch."""
@@ -205,6 +207,7 @@ class RestorationFrames(_Frames):
         limit: keep an evenly spaced subset of about this many frames (to evaluate on a subset).
         attacks: the attack profile (paper or strong; see driveguard.degrade).
         cache: keep decoded frames in memory (for training, which visits each one per epoch).
+        aug: the augmentation's ranges (default: Augment()).
     """
 
     def __init__(
@@ -221,6 +224,7 @@ class RestorationFrames(_Frames):
         attacks: str | Profile = DEFAULT_PROFILE,
         cache: bool = False,
         clean: float = CLEAN_SHARE,
+        aug: Augment | None = None,
     ) -> None:
         self.dataset, self.items, size = load_split(root, split, first=1 if temporal else 0, limit=limit)
         self.cache = FrameCache(self.dataset, ("rgb",), enabled=cache)
@@ -233,6 +237,7 @@ class RestorationFrames(_Frames):
             size=size,
             attacks=attacks,
             clean=clean,
+            aug=aug,
         )
 
     def __len__(self) -> int:
@@ -284,6 +289,7 @@ class CityscapesFrames(_Frames):
         size: tuple[int, int] = (512, 256),
         attacks: str | Profile = DEFAULT_PROFILE,
         clean: float = CLEAN_SHARE,
+        aug: Augment | None = None,
     ) -> None:
         if split not in CITYSCAPES_SPLITS:
             raise ValueError(f"unknown split {split!r}; use one of {tuple(CITYSCAPES_SPLITS)}")
@@ -303,6 +309,7 @@ class CityscapesFrames(_Frames):
             size=size,
             attacks=attacks,
             clean=clean,
+            aug=aug,
         )
         self.paths = sorted(folder.glob("*/*_leftImg8bit.png"))
         if not self.paths:

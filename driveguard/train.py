@@ -23,7 +23,7 @@ import torch
 from driveguard import checkpoint, seeds
 from driveguard.checkpoint import LAST
 from driveguard.config import TrainConfig
-from driveguard.data import CityscapesFrames, Joined, RestorationFrames
+from driveguard.data import Augment, CityscapesFrames, Joined, RestorationFrames
 from driveguard.degrade import CLEAN_SHARE, DEFAULT_PROFILE
 from driveguard.filters import get_filter
 from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
@@ -117,8 +117,15 @@ def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
     and schedules were trained under the `strong` attacks at the paper's constant rate, those
     from before `stem` with a 3-channel first layer, and those from before `clean` with 1
     clean sample in 4."""
-    saved = {"attacks": "strong", "schedule": "paper", "stem": 1, "clean": CLEAN_SHARE, **ckpt["config"]}
-    saved["crop"] = tuple(saved["crop"])
+    saved = {
+        "attacks": "strong",
+        "schedule": "paper",
+        "stem": 1,
+        "clean": CLEAN_SHARE,
+        "saturation": Augment.saturation,
+        **ckpt["config"],
+    }
+    saved["crop"], saved["saturation"] = tuple(saved["crop"]), tuple(saved["saturation"])
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     return TrainConfig(**{k: v for k, v in saved.items() if k in known})
 
@@ -300,7 +307,13 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
     temporal = model.temporal
     sampling = dict(
-        temporal=temporal, crop=cfg.crop, augment=True, seed=cfg.seed, attacks=cfg.attacks, clean=cfg.clean
+        temporal=temporal,
+        crop=cfg.crop,
+        augment=True,
+        seed=cfg.seed,
+        attacks=cfg.attacks,
+        clean=cfg.clean,
+        aug=Augment(saturation=cfg.saturation),
     )
     data = RestorationFrames(cfg.data, "train", cache=True, **sampling)
     if cfg.cityscapes:

@@ -21,8 +21,9 @@ class HelpFormatter(argparse.HelpFormatter):
             return text
         if default is argparse.SUPPRESS or "default" in text:
             return text
-        if isinstance(default, tuple):
-            default = "x".join(map(str, default))  # a WxH size
+        if isinstance(default, tuple):  # a WxH size of ints, else a LO,HI range
+            sep = "x" if all(isinstance(v, int) for v in default) else ","
+            default = sep.join(map(str, default))
         return f"{text} (default: {str(default).replace('%', '%%')})"
 
 
