@@ -20,6 +20,7 @@ from simdata.flags import (
     with_defaults_shown,
 )
 
+
 def float_range(text: str) -> tuple[float, float]:
     """argparse type: LO,HI, such as 0.8,1.6."""
     try:

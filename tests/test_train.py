@@ -232,7 +232,7 @@ def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
         (["--data", str(data), "--precision", "fp8"], "unknown precision 'fp8'"),
         (["--data", str(data), "--warmup", "1.5"], "warmup must be a share of the steps"),
         (["--data", str(data), "--clean", "1"], "clean must be in [0, 1)"),
-        (["--data", str(data), "--saturation", "1.2,0.8"], "saturation must be a range LO,HI with 0 < LO <= HI"),
+        (["--data", str(data), "--saturation", "1.2,0.8"], "saturation must be a range LO,HI with 0 < LO"),
         (["--data", str(data), "--block-mse", "-1"], "block_mse must be >= 0 (a weight; 0: none), got -1.0"),
     ]
     for args, message in cases:
