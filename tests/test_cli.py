@@ -92,7 +92,9 @@ def test_every_flag_has_a_help_line_that_shows_its_default(name, command):
         assert action.help, f"{name} {action.option_strings or action.dest} has no help line"
         default = action.default
         if action.option_strings and default not in (None, False, []):
-            shown = "x".join(map(str, default)) if isinstance(default, tuple) else str(default)
+            shown = str(default)
+            if isinstance(default, tuple):  # a WxH size of ints, or a LO,HI range such as --saturation
+                shown = ("x" if all(isinstance(v, int) for v in default) else ",").join(map(str, default))
             line = " ".join(text.split())  # argparse wraps help text
             assert "default" in action.help or f"(default: {shown})" in line, (name, action.option_strings)
 
