@@ -36,6 +36,7 @@ METRICS = ("mse", "psnr", "ssim", "pixel_accuracy", "miou")
 # per frame, averaged over a level: METRICS' first three and the share of colour kept
 # (driveguard.metrics.colour_kept; 1 is best, so not among the metrics a method wins on)
 IMAGE_METRICS = ("mse", "psnr", "ssim", "colour")
+REPORTED = (*METRICS, "colour")  # the means over levels 1-4 and the CSV's columns
 
 # The paper's Table 2 (its own data: Cityscapes and CARLA, averaged over its noise levels;
 # segmentation on CARLA): MSE, PSNR, SSIM, pixel accuracy, IoU. Shown beside ours for reference.
@@ -178,8 +179,7 @@ def evaluate(
     bar.close()
     grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed, profile))
     summary = {
-        m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in (*METRICS, "colour")}
-        for m in methods
+        m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in REPORTED} for m in methods
     }
     clean_miou = results["unguarded"][0]["miou"]
     for m in methods:
@@ -284,10 +284,10 @@ def _blank_row(
 def _write_csv(path: Path, results: dict[str, dict[int, dict[str, float]]]) -> None:
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(["method", "level", *METRICS, "colour"])
+        w.writerow(["method", "level", *REPORTED])
         for method, levels in results.items():
             for level, m in levels.items():
-                w.writerow([method, level, *(f"{m[k]:.6f}" for k in (*METRICS, "colour"))])
+                w.writerow([method, level, *(f"{m[k]:.6f}" for k in REPORTED)])
 
 
 def label(method: str, report: dict[str, Any]) -> str:

@@ -35,14 +35,19 @@ def ssim_mse_loss(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 LOSSES = {"mse": mse_loss, "ssim": ssim_loss, "ssim-mse": ssim_mse_loss}
 
-# side of the blocks whose mean colours block_mse compares
+# side of the tiles whose mean colours block_mse and driveguard.metrics.colour_kept compare
 BLOCK = 8
+
+
+def block_means(x: torch.Tensor, block: int = BLOCK) -> torch.Tensor:
+    """(B, C, H, W) -> the mean of each `block` x `block` tile (a partial tile at the edges too)."""
+    return F.avg_pool2d(x, block, ceil_mode=True)
 
 
 def block_mse(x: torch.Tensor, y: torch.Tensor, block: int = BLOCK) -> torch.Tensor:
     """MSE between the means of `block` x `block` tiles: the colour and brightness of flat
     regions, which SSIM's luminance term hardly sees (0.99 for a mean of 0.7 against 0.8)."""
-    return F.mse_loss(F.avg_pool2d(x, block, ceil_mode=True), F.avg_pool2d(y, block, ceil_mode=True))
+    return F.mse_loss(block_means(x, block), block_means(y, block))
 
 
 def get_loss(name: str, block_weight: float = 0.0):

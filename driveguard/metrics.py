@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from driveguard.losses import psnr, ssim
+from driveguard.losses import BLOCK, block_means, psnr, ssim
 from simdata import classes
 
 IGNORE = classes.ID["Unlabeled"]
@@ -27,24 +27,19 @@ def image_metrics(restored: np.ndarray, clean: np.ndarray) -> dict[str, float]:
     }
 
 
-COLOUR_BLOCK = 8  # side of the blocks whose mean colours colour_kept compares
+def _block_chroma(image: np.ndarray, block: int) -> torch.Tensor:
+    """The mean colour of each block x block tile, less its grey (the mean of R, G, B)."""
+    tiles = block_means(_tensor(image).double(), block)
+    return tiles - tiles.mean(dim=1, keepdim=True)
 
 
-def _block_chroma(image: np.ndarray, block: int) -> np.ndarray:
-    """The mean colour of each whole block x block tile, less its grey (the mean of R, G, B)."""
-    h, w = (image.shape[0] // block) * block, (image.shape[1] // block) * block
-    tiles = image[:h, :w].astype(np.float64).reshape(h // block, block, w // block, block, 3)
-    tiles = tiles.mean(axis=(1, 3))
-    return tiles - tiles.mean(axis=2, keepdims=True)
-
-
-def colour_kept(restored: np.ndarray, clean: np.ndarray, block: int = COLOUR_BLOCK) -> float:
+def colour_kept(restored: np.ndarray, clean: np.ndarray, block: int = BLOCK) -> float:
     """How much of the clean frame's colour a restored frame keeps: the least-squares slope of
     its chroma (each block's mean colour less its grey) on the clean frame's. 1 keeps it, 0.8
     has greyed every colour by a fifth, above 1 over-saturates; a frame without colour gives 1."""
     x, y = _block_chroma(restored, block), _block_chroma(clean, block)
-    spread = float(np.sum(y * y))
-    return float(np.sum(x * y) / spread) if spread > 0 else 1.0
+    spread = float(torch.sum(y * y))
+    return float(torch.sum(x * y)) / spread if spread > 0 else 1.0
 
 
 def _tensor(image: np.ndarray) -> torch.Tensor:
