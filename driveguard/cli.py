@@ -216,6 +216,11 @@ def build_parser() -> argparse.ArgumentParser:
                 metavar="LO,HI",
                 help="scale each training sample's saturation by a factor drawn from LO-HI",
             ),
+            "hue": dict(
+                type=float,
+                metavar="DEG",
+                help="turn each training sample's hue by up to DEG degrees either way",
+            ),
             "seed": dict(type=non_negative_int, help="seed of weights, crops and attacks"),
             "val_frames": dict(type=positive_int, metavar="N", help="val frames per level"),
             "device": DEVICE,

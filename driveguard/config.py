@@ -56,6 +56,8 @@ class TrainConfig:
     # x1.6 since 2026-12-22 (x1.2 before): the test town is twice as colourful as the val
     # town, and the restorer trained on duller towns greyed it (docs/results.md)
     saturation: tuple[float, float] = (0.8, 1.6)
+    # each training sample's hue is turned by an angle drawn from [-hue, hue] degrees
+    hue: float = 6.0
     seed: int = 0
     # validation frames per level (evenly spaced over the val split)
     val_frames: int = 24
@@ -93,6 +95,8 @@ class TrainConfig:
         low, high = self.saturation
         if not 0.0 < low <= high:
             raise ValueError(f"saturation must be a range LO,HI with 0 < LO <= HI, got {low:g},{high:g}")
+        if not 0.0 <= self.hue <= 180.0:
+            raise ValueError(f"hue must be a turn in degrees in [0, 180], got {self.hue!r}")
         if not 0.0 <= self.clean < 1.0:
             raise ValueError(f"clean must be in [0, 1) (a share of the training samples), got {self.clean!r}")
 

@@ -123,6 +123,7 @@ def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
         "stem": 1,
         "clean": CLEAN_SHARE,
         "saturation": Augment.saturation,
+        "hue": Augment.hue_deg,
         **ckpt["config"],
     }
     saved["crop"], saved["saturation"] = tuple(saved["crop"]), tuple(saved["saturation"])
@@ -313,7 +314,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         seed=cfg.seed,
         attacks=cfg.attacks,
         clean=cfg.clean,
-        aug=Augment(saturation=cfg.saturation),
+        aug=Augment(saturation=cfg.saturation, hue_deg=cfg.hue),
     )
     data = RestorationFrames(cfg.data, "train", cache=True, **sampling)
     if cfg.cityscapes:

@@ -184,7 +184,7 @@ def test_the_share_of_clean_samples_is_the_one_asked_and_a_checkpoint_keeps_it(d
     assert config_from_checkpoint(legacy).clean == 0.25  # runs from before --clean: 1 in 4
 
 
-def test_the_saturation_range_is_the_one_asked_and_a_checkpoint_keeps_it(data, tmp_path):
+def test_the_saturation_range_and_hue_turn_are_the_ones_asked_and_a_checkpoint_keeps_them(data, tmp_path):
     def saturation(low, high):
         frames = RestorationFrames(
             data, "train", crop=(64, 32), augment=True, level=0, aug=Augment(saturation=(low, high))
@@ -193,11 +193,16 @@ def test_the_saturation_range_is_the_one_asked_and_a_checkpoint_keeps_it(data, t
         return float(cv2.cvtColor(np.ascontiguousarray(clean), cv2.COLOR_RGB2HSV)[..., 1].mean())
 
     assert saturation(1.5, 1.5) > 1.2 * saturation(1.0, 1.0) > 1.2 * 1.2 * saturation(0.6, 0.6)
-    train(_cfg(data, tmp_path / "run", model="ae", max_steps=1, saturation=(0.9, 1.1)), progress=False)
+    train(
+        _cfg(data, tmp_path / "run", model="ae", max_steps=1, saturation=(0.9, 1.1), hue=30.0), progress=False
+    )
     ckpt = checkpoint.load(tmp_path / "run" / LAST)
-    assert config_from_checkpoint(ckpt).saturation == (0.9, 1.1)
-    legacy = {"config": {k: v for k, v in ckpt["config"].items() if k != "saturation"}}
-    assert config_from_checkpoint(legacy).saturation == (0.8, 1.2)  # runs from before --saturation
+    saved = config_from_checkpoint(ckpt)
+    assert saved.saturation == (0.9, 1.1) and saved.hue == 30.0
+    legacy = config_from_checkpoint(
+        {"config": {k: v for k, v in ckpt["config"].items() if k not in ("saturation", "hue")}}
+    )
+    assert legacy.saturation == (0.8, 1.2) and legacy.hue == 6.0  # runs from before --saturation and --hue
 
 
 def _hue_ring() -> np.ndarray:
@@ -233,6 +238,7 @@ def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
         (["--data", str(data), "--warmup", "1.5"], "warmup must be a share of the steps"),
         (["--data", str(data), "--clean", "1"], "clean must be in [0, 1)"),
         (["--data", str(data), "--saturation", "1.2,0.8"], "saturation must be a range LO,HI with 0 < LO"),
+        (["--data", str(data), "--hue", "200"], "hue must be a turn in degrees in [0, 180], got 200.0"),
         (["--data", str(data), "--block-mse", "-1"], "block_mse must be >= 0 (a weight; 0: none), got -1.0"),
     ]
     for args, message in cases:
