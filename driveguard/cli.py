@@ -197,6 +197,11 @@ def build_parser() -> argparse.ArgumentParser:
                 metavar="W",
                 help="add W x the MSE of 8x8 block means to the loss (holds flat colours; 0: none)",
             ),
+            "chroma": dict(
+                type=float,
+                metavar="W",
+                help="add W x the MSE of the chroma (each pixel less its grey) to the loss (0: none)",
+            ),
             "stem": dict(
                 type=positive_int,
                 metavar="N",

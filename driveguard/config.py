@@ -34,6 +34,9 @@ class TrainConfig:
     # weight of an MSE between 8x8 block means added to the loss (driveguard.losses.block_mse):
     # it holds the colour of flat regions, which the SSIM term lets grey; 0: the loss alone
     block_mse: float = 0.0
+    # weight of an MSE between the frames' chroma (each pixel less its grey) added to the loss
+    # (driveguard.losses.chroma_mse); 0: none
+    chroma: float = 0.0
     # depthwise filters per RGB channel in the first layer (driveguard.models.STEM)
     stem: int = 8
     epochs: int = 24
@@ -91,6 +94,8 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if not 0.0 <= self.warmup < 1.0:
             raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
+        if not self.chroma >= 0.0:
+            raise ValueError(f"chroma must be >= 0 (a weight; 0: none), got {self.chroma!r}")
         if not self.block_mse >= 0.0:
             raise ValueError(f"block_mse must be >= 0 (a weight; 0: none), got {self.block_mse!r}")
         low, high = self.saturation

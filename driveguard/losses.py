@@ -50,16 +50,27 @@ def block_mse(x: torch.Tensor, y: torch.Tensor, block: int = BLOCK) -> torch.Ten
     return F.mse_loss(block_means(x, block), block_means(y, block))
 
 
-def get_loss(name: str, block_weight: float = 0.0):
-    """The loss `name`, plus `block_weight` x block_mse when it is positive."""
+def chroma_mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """MSE between the chroma of (B, 3, H, W) images: each pixel less its grey (mean of R, G, B)."""
+    return F.mse_loss(x - x.mean(dim=1, keepdim=True), y - y.mean(dim=1, keepdim=True))
+
+
+def get_loss(name: str, block_weight: float = 0.0, chroma_weight: float = 0.0):
+    """The loss `name`, plus `block_weight` x block_mse and `chroma_weight` x chroma_mse where
+    they are positive."""
     if name not in LOSSES:
         raise ValueError(f"unknown loss {name!r}; valid: {', '.join(LOSSES)}")
     base = LOSSES[name]
-    if block_weight <= 0:
+    if block_weight <= 0 and chroma_weight <= 0:
         return base
 
     def loss(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        return base(x, y) + block_weight * block_mse(x, y)
+        total = base(x, y)
+        if block_weight > 0:
+            total = total + block_weight * block_mse(x, y)
+        if chroma_weight > 0:
+            total = total + chroma_weight * chroma_mse(x, y)
+        return total
 
     return loss
 

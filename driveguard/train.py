@@ -124,6 +124,7 @@ def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
         "clean": CLEAN_SHARE,
         "saturation": Augment.saturation,
         "hue": Augment.hue_deg,
+        "chroma": 0.0,
         **ckpt["config"],
     }
     saved["crop"], saved["saturation"] = tuple(saved["crop"]), tuple(saved["saturation"])
@@ -232,7 +233,7 @@ class _Restorer:
     def __init__(self, cfg: TrainConfig, net, model, optimizer, scaler, amp_dtype, device) -> None:
         self.cfg, self.net, self.model, self.optimizer = cfg, net, model, optimizer
         self.scaler, self.amp_dtype, self.device = scaler, amp_dtype, device
-        self.loss_fn = get_loss(cfg.loss, cfg.block_mse)
+        self.loss_fn = get_loss(cfg.loss, cfg.block_mse, cfg.chroma)
         self.val: ValidationFrames | None = None
 
     def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
@@ -374,4 +375,6 @@ def load_restorer(run: Path, device: torch.device | str = "cpu"):
     loss = LOSS_NAMES.get(cfg.loss, cfg.loss)
     if cfg.block_mse > 0:
         loss += f" + {cfg.block_mse:g} block-MSE"
+    if cfg.chroma > 0:
+        loss += f" + {cfg.chroma:g} chroma-MSE"
     return f"{ckpt['model_name'].upper()}({loss})", model.eval(), cfg.attacks

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from driveguard.config import TrainConfig
-from driveguard.losses import SSIM_WEIGHT, block_mse, get_loss, ssim, ssim_mse_loss
+from driveguard.losses import SSIM_WEIGHT, block_mse, chroma_mse, get_loss, ssim, ssim_mse_loss
 from driveguard.models import MODELS, STEM, InferenceGraph, count_parameters, get_model, multiply_adds
 
 
@@ -96,6 +96,18 @@ def test_block_mse_sees_a_flat_colour_cast_and_not_zero_mean_texture():
     assert get_loss("ssim-mse", 0.0) is ssim_mse_loss
     added = get_loss("ssim-mse", 5.0)(cast, clean) - ssim_mse_loss(cast, clean)
     assert float(added) == pytest.approx(5.0 * float(block_mse(cast, clean)), rel=1e-4)
+
+
+def test_chroma_mse_sees_a_greyed_colour_and_not_a_change_of_brightness():
+    clean = torch.rand(2, 3, 16, 24, generator=torch.Generator().manual_seed(0)) * 0.5 + 0.25
+    brighter = clean + 0.1  # the same colour, lighter
+    assert float(chroma_mse(brighter, clean)) < 1e-12 < float(torch.mean((brighter - clean) ** 2))
+    grey = clean.mean(dim=1, keepdim=True)
+    greyed = grey + 0.5 * (clean - grey)  # half the colour gone
+    expected = float(torch.mean((0.5 * (clean - grey)) ** 2))
+    assert float(chroma_mse(greyed, clean)) == pytest.approx(expected, rel=1e-5)
+    added = get_loss("ssim-mse", 0.0, 3.0)(greyed, clean) - ssim_mse_loss(greyed, clean)
+    assert float(added) == pytest.approx(3.0 * expected, rel=1e-4)
 
 
 @pytest.mark.parametrize("name, message", [("vit", "unknown model 'vit'"), ("l1", "unknown loss 'l1'")])

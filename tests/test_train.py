@@ -118,12 +118,18 @@ def test_a_run_keeps_its_first_layer_and_one_saved_before_stem_loads_with_three_
     assert config_from_checkpoint(legacy).stem == 1
 
 
-def test_a_run_with_the_block_term_saves_it_and_is_named_by_it(data, tmp_path):
+def test_a_run_with_the_block_or_chroma_term_saves_it_and_is_named_by_it(data, tmp_path):
     train(_cfg(data, tmp_path / "run", max_steps=1, block_mse=4.0), progress=False)
     assert config_from_checkpoint(checkpoint.load(tmp_path / "run" / LAST)).block_mse == 4.0
     assert load_restorer(tmp_path / "run")[0] == "STAE(SSIM-MSE + 4 block-MSE)"
     train(_cfg(data, tmp_path / "plain", max_steps=1), progress=False)
     assert load_restorer(tmp_path / "plain")[0] == "STAE(SSIM-MSE)"
+    train(_cfg(data, tmp_path / "chroma", max_steps=1, chroma=2.0), progress=False)
+    ckpt = checkpoint.load(tmp_path / "chroma" / LAST)
+    assert config_from_checkpoint(ckpt).chroma == 2.0
+    assert load_restorer(tmp_path / "chroma")[0] == "STAE(SSIM-MSE + 2 chroma-MSE)"
+    legacy = {"config": {k: v for k, v in ckpt["config"].items() if k != "chroma"}}
+    assert config_from_checkpoint(legacy).chroma == 0.0  # runs from before --chroma
 
 
 def test_validation_frames_are_the_seeded_samples_made_once_and_only_the_model_changes(data):
@@ -240,6 +246,7 @@ def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
         (["--data", str(data), "--saturation", "1.2,0.8"], "saturation must be a range LO,HI with 0 < LO"),
         (["--data", str(data), "--hue", "200"], "hue must be a turn in degrees in [0, 180], got 200.0"),
         (["--data", str(data), "--block-mse", "-1"], "block_mse must be >= 0 (a weight; 0: none), got -1.0"),
+        (["--data", str(data), "--chroma", "-1"], "chroma must be >= 0 (a weight; 0: none), got -1.0"),
     ]
     for args, message in cases:
         assert main(["train", *args, "--out", str(tmp_path / "r"), "-q", "--max-steps", "1"]) == 2
