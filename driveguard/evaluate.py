@@ -438,17 +438,17 @@ def findings(report: dict[str, Any]) -> str:
         )
     else:
         lines.append(f"2. Loss functions: not measured ({', '.join(missing(*names))} not evaluated).")
-    # 3. STAE is best on every metric
-    stae = "STAE(SSIM-MSE)"
-    if stae in mean:
+    # 3. STAE is best on every metric: the paper's STAE(SSIM-MSE), else one trained with terms
+    # added to that loss (make train's, "STAE(SSIM-MSE + 2 chroma-MSE)")
+    candidates = [m for m in mean if m.startswith("STAE(SSIM-MSE") and not m.endswith(" gated")]
+    stae = "STAE(SSIM-MSE)" if "STAE(SSIM-MSE)" in mean else next(iter(candidates), None)
+    if stae is not None:
         # a gated row is STAE itself on fewer frames, not a rival method
         others = [m for m in report["methods"] if m != stae and not m.endswith(" gated")]
         lost = {k: [m for m in others if not _better(mean[stae][k], mean[m][k], k)] for k in METRICS}
         ok = not any(lost.values())
         detail = "; ".join(f"{k}: behind {', '.join(v)}" for k, v in lost.items() if v) or "best on all"
-        lines.append(
-            f"3. STAE(SSIM-MSE) is best on every metric (mean of levels 1-4): {verdict(ok)}; {detail}."
-        )
+        lines.append(f"3. {stae} is best on every metric (mean of levels 1-4): {verdict(ok)}; {detail}.")
         clean = per_level["unguarded"][0]
         pa = (
             mean[stae]["pixel_accuracy"] / clean["pixel_accuracy"]
@@ -458,7 +458,7 @@ def findings(report: dict[str, Any]) -> str:
         iou = mean[stae]["miou"] / clean["miou"] if clean["miou"] else float("nan")
         lines.append(
             f"4. Segmentation on restored frames comes close to clean (the paper: within 5-6%): "
-            f"STAE(SSIM-MSE) reaches {100 * pa:.1f}% of clean pixel accuracy "
+            f"{stae} reaches {100 * pa:.1f}% of clean pixel accuracy "
             f"({mean[stae]['pixel_accuracy']:.4f} of {clean['pixel_accuracy']:.4f}) and {100 * iou:.1f}% of "
             f"clean mIoU ({mean[stae]['miou']:.4f} of {clean['miou']:.4f}); "
             f"goal >= 95% of clean pixel accuracy: {verdict(pa >= 0.95)}."

@@ -159,6 +159,14 @@ def test_findings_check_the_papers_claims_against_the_numbers():
     assert "miou: behind median" in findings(
         {"methods": list(quality), "per_level": per_level, "mean_levels_1_4": mean}
     )
+    # make train's STAE, its loss with a term added, is judged as the paper's STAE
+    named = "STAE(SSIM-MSE + 2 chroma-MSE)"
+    for table in (per_level, mean):
+        table[named] = table.pop("STAE(SSIM-MSE)")
+    methods = [named if m == "STAE(SSIM-MSE)" else m for m in quality]
+    lines = findings({"methods": methods, "per_level": per_level, "mean_levels_1_4": mean}).splitlines()
+    assert lines[4].startswith(f"3. {named} is best") and "miou: behind median" in lines[4]
+    assert f"{named} reaches 97.2% of clean pixel accuracy" in lines[5]
 
 
 def test_eval_attacks_with_the_profile_the_restorers_were_trained_under(runs, tmp_path, capsys):
