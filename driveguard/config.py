@@ -94,10 +94,9 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if not 0.0 <= self.warmup < 1.0:
             raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
-        if not self.chroma >= 0.0:
-            raise ValueError(f"chroma must be >= 0 (a weight; 0: none), got {self.chroma!r}")
-        if not self.block_mse >= 0.0:
-            raise ValueError(f"block_mse must be >= 0 (a weight; 0: none), got {self.block_mse!r}")
+        for name in ("block_mse", "chroma"):  # weights of terms added to the loss
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0 (a weight; 0: none), got {getattr(self, name)!r}")
         low, high = self.saturation
         if not 0.0 < low <= high:
             raise ValueError(f"saturation must be a range LO,HI with 0 < LO <= HI, got {low:g},{high:g}")

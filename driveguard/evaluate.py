@@ -441,7 +441,7 @@ def findings(report: dict[str, Any]) -> str:
     # 3. STAE is best on every metric: the paper's STAE(SSIM-MSE), else one trained with terms
     # added to that loss (make train's, "STAE(SSIM-MSE + 2 chroma-MSE)")
     candidates = [m for m in mean if m.startswith("STAE(SSIM-MSE") and not m.endswith(" gated")]
-    stae = "STAE(SSIM-MSE)" if "STAE(SSIM-MSE)" in mean else next(iter(candidates), None)
+    stae = min(candidates, key=len, default=None)  # the plain one has the shortest name
     if stae is not None:
         # a gated row is STAE itself on fewer frames, not a rival method
         others = [m for m in report["methods"] if m != stae and not m.endswith(" gated")]

@@ -61,16 +61,12 @@ def get_loss(name: str, block_weight: float = 0.0, chroma_weight: float = 0.0):
     if name not in LOSSES:
         raise ValueError(f"unknown loss {name!r}; valid: {', '.join(LOSSES)}")
     base = LOSSES[name]
-    if block_weight <= 0 and chroma_weight <= 0:
+    terms = [(w, term) for w, term in ((block_weight, block_mse), (chroma_weight, chroma_mse)) if w > 0]
+    if not terms:
         return base
 
     def loss(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        total = base(x, y)
-        if block_weight > 0:
-            total = total + block_weight * block_mse(x, y)
-        if chroma_weight > 0:
-            total = total + chroma_weight * chroma_mse(x, y)
-        return total
+        return base(x, y) + sum(w * term(x, y) for w, term in terms)
 
     return loss
 
