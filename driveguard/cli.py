@@ -37,6 +37,18 @@ MAX_STEPS = dict(type=int, metavar="N", help="stop after N steps (0: all epochs)
 CROP = dict(type=size_arg, metavar="WxH", help="training crop size")
 WARMUP = dict(type=float, help="share of the steps warming up")
 DEVICE = dict(help="auto (CUDA when present), cpu or cuda")
+FINISH = {
+    "finish_epochs": dict(
+        type=non_negative_int,
+        metavar="N",
+        help=(
+            "then N epochs' steps on whole frames (a crops' epoch's steps, "
+            "FINISH_BATCH_SIZE frames each), under a second cosine from --finish-lr"
+        ),
+    ),
+    "finish_batch_size": dict(type=positive_int, help="whole frames per step of the finish"),
+    "finish_lr": dict(type=float, help="peak learning rate of the whole-frame finish"),
+}
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -211,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
             "max_steps": MAX_STEPS,
             "batch_size": dict(type=positive_int, help="samples per step"),
             "crop": CROP,
+            **FINISH,
             "lr": dict(type=float, help="peak learning rate (default: cosine 4e-3, paper 1e-4)"),
             "schedule": dict(help="cosine: warm-up then cosine; paper: the paper's constant rate"),
             "warmup": WARMUP,
@@ -273,16 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
                 type=float,
                 help="training crops at a scale drawn from [1/ZOOM, ZOOM] (1: none)",
             ),
-            "finish_epochs": dict(
-                type=non_negative_int,
-                metavar="N",
-                help=(
-                    "then N epochs' steps on whole frames (a crops' epoch's steps, "
-                    "FINISH_BATCH_SIZE frames each), under a second cosine from --finish-lr"
-                ),
-            ),
-            "finish_batch_size": dict(type=positive_int, help="whole frames per step of the finish"),
-            "finish_lr": dict(type=float, help="peak learning rate of the whole-frame finish"),
+            **FINISH,
             "seed": dict(type=non_negative_int, help="seed of weights and crops"),
             "val_frames": dict(type=positive_int, metavar="N", help="val frames"),
             "device": DEVICE,

@@ -23,6 +23,19 @@ def _at_least(config, low: int, *names: str) -> None:
             raise ValueError(f"{name} must be >= {low}, got {getattr(config, name)}")
 
 
+def _check_finish(config) -> None:
+    """The whole-frame finish's fields: a length, a batch no larger than the crops', a rate."""
+    _at_least(config, 0, "finish_epochs")
+    _at_least(config, 1, "finish_batch_size")
+    if config.finish_batch_size > config.batch_size:
+        raise ValueError(
+            f"finish_batch_size ({config.finish_batch_size}) must be at most batch_size "
+            f"({config.batch_size}): a finish step takes its frames from the crops' epoch order"
+        )
+    if not config.finish_lr > 0:
+        raise ValueError(f"finish_lr must be positive, got {config.finish_lr}")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """A training run. Saved in every checkpoint."""
@@ -45,6 +58,12 @@ class TrainConfig:
     batch_size: int = 8
     # training crops (W, H); sides divisible by 16
     crop: tuple[int, int] = (256, 128)
+    # then this many epochs' steps on whole frames, `finish_batch_size` a step (2 whole 512x256
+    # frames hold the pixels of 8 crops of 256x128, so a step costs about the same), under a
+    # second cosine from `finish_lr`: at test time the model sees whole frames; 0: none
+    finish_epochs: int = 0
+    finish_batch_size: int = 2
+    finish_lr: float = 5e-4
     # peak learning rate; None: the schedule's own (cosine 4e-3, paper 1e-4)
     lr: float | None = None
     # cosine: linear warm-up over `warmup` of the steps, then a cosine to 1% of the peak;
@@ -85,6 +104,7 @@ class TrainConfig:
         if self.precision not in PRECISIONS:
             raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
         _at_least(self, 1, "stem", "epochs", "batch_size", "val_frames")
+        _check_finish(self)
         if self.workers is None:
             object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))
         _at_least(self, 0, "max_steps", "workers")
@@ -143,13 +163,8 @@ class SegConfig:
     device: str = "auto"
 
     def __post_init__(self) -> None:
-        _at_least(self, 1, "epochs", "batch_size", "val_frames", "finish_batch_size")
-        _at_least(self, 0, "finish_epochs")
-        if self.finish_batch_size > self.batch_size:
-            raise ValueError(
-                f"finish_batch_size ({self.finish_batch_size}) must be at most batch_size "
-                f"({self.batch_size}): a finish step takes its frames from the crops' epoch order"
-            )
+        _at_least(self, 1, "epochs", "batch_size", "val_frames")
+        _check_finish(self)
         for name in ("quality", "colour"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} is a probability, in [0, 1], got {getattr(self, name)}")

@@ -6,6 +6,10 @@ its checkpoint continues exactly as if it had never stopped. Samples are made ah
 step in worker processes (`workers`), which changes when they are made, never what they
 are. The learning rate is a pure function of the step (warm-up, then a cosine to 1% of the
 peak; or the paper's constant 1e-4), so a resumed run needs no scheduler state.
+
+A run may end with a finish (`finish_epochs`): steps of whole frames instead of crops, under
+a second cosine, with every BatchNorm normalising by its running statistics as it will at
+inference; the model then learns the frames it will be given, normalised as they will be.
 """
 
 from __future__ import annotations
@@ -31,9 +35,14 @@ from driveguard.losses import SSIM_WEIGHT, get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
 
 
-def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
-    """The learning rate of `step` of `total`: a pure function, so resuming needs no state."""
-    return cfg.lr if cfg.schedule == "paper" else cosine_lr(cfg.lr, cfg.warmup, step, total)
+def learning_rate(cfg: TrainConfig, step: int, total: int, crop_steps: int | None = None) -> float:
+    """The learning rate of `step` of `total`, of which the first `crop_steps` (default: all)
+    are on crops and the rest the whole-frame finish, under its own cosine from
+    cfg.finish_lr: a pure function, so resuming needs no state."""
+    crop_steps = total if crop_steps is None else crop_steps
+    if step >= crop_steps:
+        return cosine_lr(cfg.finish_lr, 0.0, step - crop_steps, total - crop_steps)
+    return cfg.lr if cfg.schedule == "paper" else cosine_lr(cfg.lr, cfg.warmup, step, crop_steps)
 
 
 def cpu_has_bf16() -> bool:
@@ -60,11 +69,27 @@ def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
 
 
 class StepSampler(torch.utils.data.Sampler):
-    """The batches of steps start..total-1, as (epoch, index) keys; this rank's shard of each."""
+    """The batches of steps start..total-1, as (epoch, index, whole frame) keys; this rank's
+    shard of each. From step `finish_from` on (the whole-frame finish), a batch holds
+    `finish_batch_size` whole frames."""
 
-    def __init__(self, seed, start, total, steps_per_epoch, n, batch_size, rank=0, world=1) -> None:
+    def __init__(
+        self,
+        seed,
+        start,
+        total,
+        steps_per_epoch,
+        n,
+        batch_size,
+        rank=0,
+        world=1,
+        finish_from=None,
+        finish_batch_size=None,
+    ) -> None:
         self.args = (seed, steps_per_epoch, n, batch_size)
         self.start, self.total, self.rank, self.world = start, total, rank, world
+        self.finish_from = total if finish_from is None else finish_from
+        self.finish_batch_size = finish_batch_size or batch_size
 
     def __len__(self) -> int:
         return self.total - self.start
@@ -72,24 +97,38 @@ class StepSampler(torch.utils.data.Sampler):
     def __iter__(self):
         seed, steps_per_epoch, n, batch_size = self.args
         for step in range(self.start, self.total):
-            chosen = batch_indices(seed, step, steps_per_epoch, n, batch_size)[self.rank :: self.world]
-            yield [(step // steps_per_epoch, int(i)) for i in chosen]
+            whole = step >= self.finish_from
+            size = self.finish_batch_size if whole else batch_size
+            chosen = batch_indices(seed, step, steps_per_epoch, n, size)[self.rank :: self.world]
+            yield [(step // steps_per_epoch, int(i), whole) for i in chosen]
 
 
 class _ByEpoch(torch.utils.data.Dataset):
-    """A dataset with set_epoch, indexed by (epoch, index): each worker's copy keeps in step."""
+    """A dataset with set_epoch, indexed by (epoch, index, whole frame): each worker's copy
+    keeps in step. A whole-frame sample is the frame's own size, zoomed in and turned as a
+    crop is."""
 
     def __init__(self, data) -> None:
         self.data = data
+        self.parts = getattr(data, "parts", [data])
 
     def __len__(self) -> int:
         return len(self.data)
 
     def __getitem__(self, key):
-        epoch, index = key
+        epoch, index, whole = key
         if self.data.epoch != epoch:
             self.data.set_epoch(epoch)
-        return self.data[index]
+        if not whole:
+            return self.data[index]
+        crops = [part.crop for part in self.parts]
+        try:  # the data's own crop is back after the sample: it is the caller's object
+            for part in self.parts:
+                part.crop = part.size
+            return self.data[index]
+        finally:
+            for part, crop in zip(self.parts, crops):
+                part.crop = crop
 
 
 def _worker_init(_: int) -> None:
@@ -230,14 +269,23 @@ LOG_FIELDS = ["step", "epoch", "loss", "lr"] + [f"val{lv}_{m}" for lv, m in VAL_
 class _Restorer:
     """A restorer in the training loop (driveguard.loop): one step, validation, checkpoints."""
 
-    def __init__(self, cfg: TrainConfig, net, model, optimizer, scaler, amp_dtype, device) -> None:
+    def __init__(
+        self, cfg: TrainConfig, net, model, optimizer, scaler, amp_dtype, device, finish_from: int
+    ) -> None:
         self.cfg, self.net, self.model, self.optimizer = cfg, net, model, optimizer
         self.scaler, self.amp_dtype, self.device = scaler, amp_dtype, device
         self.loss_fn = get_loss(cfg.loss, cfg.block_mse, cfg.chroma)
         self.val: ValidationFrames | None = None
+        self.finish_from = finish_from
+        self.norms = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
 
     def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
         batch = to_device(batch, self.device)
+        # the finish normalises by the running statistics, as inference does: a batch of 2
+        # whole frames, both clean or both attacked, is too few to normalise by (val PSNR at
+        # level 0 fell from 34.1 to 27.6-31.5 dB when it did, docs/results.md)
+        for norm in self.norms:
+            norm.train(step < self.finish_from)
         loss = train_step(self.net, batch, self.optimizer, self.scaler, self.loss_fn, self.amp_dtype, lr)
         return loss, len(batch["clean"])
 
@@ -295,6 +343,10 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
             device=cfg.device,
             workers=cfg.workers,
             precision=cfg.precision,
+            # a finished run given a finish goes on with it
+            finish_epochs=cfg.finish_epochs,
+            finish_batch_size=cfg.finish_batch_size,
+            finish_lr=cfg.finish_lr,
         )
     model = get_model(cfg.model, **(model_args(ckpt) if ckpt else {"stem": cfg.stem})).to(device)
     if device.type == "cpu":
@@ -318,13 +370,19 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         aug=Augment(saturation=cfg.saturation, hue_deg=cfg.hue),
     )
     data = RestorationFrames(cfg.data, "train", cache=True, **sampling)
+    if cfg.finish_epochs and (data.size[0] % 16 or data.size[1] % 16):
+        raise ValueError(
+            f"the whole-frame finish needs frames with sides divisible by 16, and these are "
+            f"{data.size[0]}x{data.size[1]}; pass --finish-epochs 0"
+        )
     if cfg.cityscapes:
         data = Joined([data, CityscapesFrames(cfg.cityscapes, "train", size=data.size, **sampling)])
     RestorationFrames(cfg.data, "val", temporal=temporal)  # fail now, not after the first epoch
     steps_per_epoch = max(1, len(data) // cfg.batch_size)
-    total = cfg.epochs * steps_per_epoch
+    total = (cfg.epochs + cfg.finish_epochs) * steps_per_epoch
     if cfg.max_steps:
         total = min(total, cfg.max_steps)
+    crop_steps = min(cfg.epochs * steps_per_epoch, total)  # then the whole-frame finish
     step, best = 0, None
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
@@ -334,7 +392,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
         out,
         total=total,
         steps_per_epoch=steps_per_epoch,
-        lr=lambda i: learning_rate(cfg, i, total),
+        lr=lambda i: learning_rate(cfg, i, total, crop_steps),
         desc=f"{cfg.model}/{cfg.loss}",
         log_fields=LOG_FIELDS,
         start=step,
@@ -347,8 +405,19 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
     )
     with checkpoint.run_folder(out):
         model.train()
-        sampler = StepSampler(cfg.seed, step, total, steps_per_epoch, len(data), cfg.batch_size, rank, world)
-        trainer = _Restorer(cfg, net, model, optimizer, scaler, amp_dtype, device)
+        sampler = StepSampler(
+            cfg.seed,
+            step,
+            total,
+            steps_per_epoch,
+            len(data),
+            cfg.batch_size,
+            rank,
+            world,
+            finish_from=crop_steps,
+            finish_batch_size=cfg.finish_batch_size,
+        )
+        trainer = _Restorer(cfg, net, model, optimizer, scaler, amp_dtype, device, crop_steps)
         return fit(trainer, plan, step_batches(data, sampler, cfg.workers))  # this rank's shard of each batch
 
 

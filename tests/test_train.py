@@ -41,7 +41,7 @@ def _cfg(data, out, **kw):
         out=str(out),
         model=kw.pop("model", "stae"),
         batch_size=2,
-        crop=(64, 32),
+        crop=kw.pop("crop", (64, 32)),
         val_frames=2,
         device="cpu",
         workers=kw.pop("workers", 0),
@@ -73,6 +73,46 @@ def test_batches_made_by_workers_are_the_batches_made_in_process(data):
     for x, y in zip(inline, ahead):
         assert all(torch.equal(x[k], y[k]) for k in x)
     assert not torch.equal(inline[0]["degraded"], inline[2]["degraded"])
+
+
+def test_the_finish_steps_are_whole_frames_of_their_own_batch_size_and_resume_exactly(data, tmp_path):
+    frames = RestorationFrames(data, "train", temporal=True, crop=(32, 16), augment=True, seed=1)
+    # steps 0-3 of 2 per epoch: two steps of crops, then two of the whole-frame finish
+    sampler = StepSampler(1, 0, 4, 2, len(frames), 2, finish_from=2, finish_batch_size=1)
+    batches = list(step_batches(frames, sampler, 0))
+    assert [tuple(b["clean"].shape) for b in batches] == [(2, 3, 16, 32)] * 2 + [(1, 3, 32, 64)] * 2
+    ahead = list(step_batches(frames, sampler, 1))
+    assert all(torch.equal(x[k], y[k]) for x, y in zip(batches, ahead) for k in x)
+    # one epoch of crops then one of the finish, cut after 3 steps and resumed
+    finish = dict(epochs=1, finish_epochs=1, finish_batch_size=1, crop=(32, 16))
+    train(_cfg(data, tmp_path / "a", max_steps=3, **finish), progress=False)
+    train(_cfg(data, tmp_path / "a", **finish), resume=True, progress=False)
+    train(_cfg(data, tmp_path / "b", **finish), progress=False)
+    a, b = (checkpoint.load(tmp_path / run / LAST) for run in "ab")
+    steps_per_epoch = len(RestorationFrames(data, "train", temporal=True)) // 2
+    assert a["step"] == b["step"] == 2 * steps_per_epoch and a["config"]["finish_epochs"] == 1
+    assert all(torch.equal(a["model"][k], v) for k, v in b["model"].items())
+
+
+def test_a_finished_run_given_a_finish_goes_on_with_the_norms_statistics_kept(data, tmp_path):
+    train(_cfg(data, tmp_path / "run", epochs=1, crop=(32, 16)), progress=False)
+    before = checkpoint.load(tmp_path / "run" / LAST)
+    train(_cfg(data, tmp_path / "run", epochs=1, finish_epochs=1, crop=(32, 16)), resume=True, progress=False)
+    after = checkpoint.load(tmp_path / "run" / LAST)
+    assert after["step"] == 2 * before["step"] and after["config"]["finish_epochs"] == 1
+    # the finish trains the weights but normalises by the running statistics, as inference does
+    stats = [k for k in after["model"] if k.endswith(("running_mean", "running_var"))]
+    assert stats and all(torch.equal(before["model"][k], after["model"][k]) for k in stats)
+    weights = [k for k in after["model"] if k.endswith("weight")]
+    assert all(not torch.equal(before["model"][k], after["model"][k]) for k in weights)
+
+
+def test_the_finish_has_its_own_cosine_after_the_crops(data, tmp_path):
+    cfg = _cfg(data, tmp_path, lr=1e-3, warmup=0.1, finish_lr=2e-4)
+    lrs = [learning_rate(cfg, step, 100, crop_steps=80) for step in range(100)]
+    assert lrs[7] == pytest.approx(1e-3) == max(lrs) and lrs[79] == pytest.approx(1e-5, rel=0.05)
+    assert lrs[80] == pytest.approx(2e-4) and all(a > b for a, b in zip(lrs[81:], lrs[82:]))
+    assert 2e-6 < lrs[-1] < 1e-5  # toward 1% of the finish's peak
 
 
 def test_the_schedule_warms_up_peaks_and_decays_and_paper_is_constant(data, tmp_path):
@@ -247,6 +287,8 @@ def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
         (["--data", str(data), "--hue", "200"], "hue must be a turn in degrees in [0, 180], got 200.0"),
         (["--data", str(data), "--block-mse", "-1"], "block_mse must be >= 0 (a weight; 0: none), got -1.0"),
         (["--data", str(data), "--chroma", "-1"], "chroma must be >= 0 (a weight; 0: none), got -1.0"),
+        (["--data", str(data), "--finish-batch-size", "16"], "finish_batch_size (16) must be at most"),
+        (["--data", str(data), "--finish-lr", "0"], "finish_lr must be positive, got 0.0"),
     ]
     for args, message in cases:
         assert main(["train", *args, "--out", str(tmp_path / "r"), "-q", "--max-steps", "1"]) == 2
