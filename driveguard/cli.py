@@ -287,6 +287,10 @@ def build_parser() -> argparse.ArgumentParser:
                 help="training crops at a scale drawn from [1/ZOOM, ZOOM] (1: none)",
             ),
             **FINISH,
+            "finish_norms": dict(
+                help="batch: the finish's BatchNorm normalises by each batch; running: by its "
+                "running statistics, as at inference"
+            ),
             "seed": dict(type=non_negative_int, help="seed of weights and crops"),
             "val_frames": dict(type=positive_int, metavar="N", help="val frames"),
             "device": DEVICE,

@@ -158,6 +158,9 @@ class SegConfig:
     finish_epochs: int = 4
     finish_batch_size: int = 2
     finish_lr: float = 5e-4
+    # how the finish's BatchNorm layers normalise: by each batch of 2 frames (batch), or by
+    # the running statistics the crops left, as inference does (running)
+    finish_norms: str = "batch"
     seed: int = 0
     val_frames: int = 48
     device: str = "auto"
@@ -165,6 +168,8 @@ class SegConfig:
     def __post_init__(self) -> None:
         _at_least(self, 1, "epochs", "batch_size", "val_frames")
         _check_finish(self)
+        if self.finish_norms not in ("batch", "running"):
+            raise ValueError(f"unknown finish_norms {self.finish_norms!r}; valid: batch, running")
         for name in ("quality", "colour"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} is a probability, in [0, 1], got {getattr(self, name)}")

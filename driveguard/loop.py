@@ -66,6 +66,16 @@ def batch_indices(seed: int, step: int, steps_per_epoch: int, n: int, batch_size
     return order[k * batch_size : (k + 1) * batch_size]
 
 
+def norms_from_batches(model: torch.nn.Module, on: bool) -> None:
+    """Whether `model`'s BatchNorm layers normalise a training batch by its own statistics
+    (and update their running ones), or by their running statistics as at inference.
+
+    Called at every step: validation puts the model back into train mode."""
+    for module in model.modules():
+        if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+            module.train(on)
+
+
 def pick_device(name: str) -> torch.device:
     """auto (CUDA when present), cpu or cuda."""
     if name == "auto":

@@ -38,7 +38,7 @@ from driveguard import checkpoint
 from driveguard.checkpoint import LAST
 from driveguard.config import SegConfig
 from driveguard.data import FrameCache, check_crop, load_split
-from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
+from driveguard.loop import Plan, batch_indices, cosine_lr, fit, norms_from_batches, open_run, pick_device
 from driveguard.metrics import IGNORE, Confusion
 from driveguard.models import SeparableConv
 from simdata import classes
@@ -268,7 +268,9 @@ def evaluate_seg(model: SegNet, root: str, split: str, frames: int, device: torc
 class _Segmenter:
     """The segmentation model in the training loop (driveguard.loop)."""
 
-    def __init__(self, cfg: SegConfig, model: SegNet, optimizer, weights: torch.Tensor, device) -> None:
+    def __init__(
+        self, cfg: SegConfig, model: SegNet, optimizer, weights: torch.Tensor, device, finish_from: int
+    ) -> None:
         self.cfg, self.model, self.optimizer, self.weights, self.device = (
             cfg,
             model,
@@ -276,11 +278,14 @@ class _Segmenter:
             weights,
             device,
         )
+        self.finish_from = finish_from
 
     def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
         x, y = (t.to(self.device) for t in batch)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
+        if self.cfg.finish_norms == "running":  # the finish normalises as inference does
+            norms_from_batches(self.model, step < self.finish_from)
         loss = F.cross_entropy(self.model(x), y, weight=self.weights, ignore_index=IGNORE)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -369,7 +374,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         weights = class_weights(data, cfg.balance).to(device)
         model.prior = class_prior(weights, cfg.logit_adjust)  # for the val metrics
         model.train()
-        return fit(_Segmenter(cfg, model, optimizer, weights, device), plan, batches())
+        return fit(_Segmenter(cfg, model, optimizer, weights, device, crop_steps), plan, batches())
 
 
 def _check_segnet(ckpt: dict[str, Any], path: Path, fix: str) -> dict[str, Any]:

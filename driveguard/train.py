@@ -30,7 +30,7 @@ from driveguard.config import TrainConfig
 from driveguard.data import Augment, CityscapesFrames, Joined, RestorationFrames
 from driveguard.degrade import CLEAN_SHARE, DEFAULT_PROFILE
 from driveguard.filters import get_filter
-from driveguard.loop import Plan, batch_indices, cosine_lr, fit, open_run, pick_device
+from driveguard.loop import Plan, batch_indices, cosine_lr, fit, norms_from_batches, open_run, pick_device
 from driveguard.losses import SSIM_WEIGHT, get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
 
@@ -277,15 +277,13 @@ class _Restorer:
         self.loss_fn = get_loss(cfg.loss, cfg.block_mse, cfg.chroma)
         self.val: ValidationFrames | None = None
         self.finish_from = finish_from
-        self.norms = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
 
     def step(self, batch, step: int, lr: float) -> tuple[torch.Tensor, int]:
         batch = to_device(batch, self.device)
         # the finish normalises by the running statistics, as inference does: a batch of 2
         # whole frames, both clean or both attacked, is too few to normalise by (val PSNR at
         # level 0 fell from 34.1 to 27.6-31.5 dB when it did, docs/results.md)
-        for norm in self.norms:
-            norm.train(step < self.finish_from)
+        norms_from_batches(self.model, step < self.finish_from)
         loss = train_step(self.net, batch, self.optimizer, self.scaler, self.loss_fn, self.amp_dtype, lr)
         return loss, len(batch["clean"])
 

@@ -251,8 +251,26 @@ def test_the_finish_trains_on_whole_frames_and_resumes_exactly(data, tmp_path, m
         assert torch.equal(a["model"][key], value), key
 
 
+@pytest.mark.parametrize("norms", ["batch", "running"])
+def test_a_finish_on_running_statistics_keeps_them_and_one_on_batches_updates_them(data, tmp_path, norms):
+    def cfg(finish):
+        return SegConfig(data=str(data), out=str(tmp_path / "s"), epochs=1, batch_size=2, crop=(32, 16),
+                         val_frames=2, finish_epochs=finish, finish_norms=norms, device="cpu")  # fmt: skip
+
+    train_seg(cfg(0), progress=False)
+    before = checkpoint.load(tmp_path / "s" / "last.pt")["model"]
+    train_seg(cfg(1), resume=True, progress=False)
+    after = checkpoint.load(tmp_path / "s" / "last.pt")["model"]
+    stats = [k for k in after if k.endswith("running_mean")]
+    kept = [torch.equal(before[k], after[k]) for k in stats]
+    assert stats and (all(kept) if norms == "running" else not any(kept))
+    assert not torch.equal(before["classifier.weight"], after["classifier.weight"])
+
+
 def test_a_negative_finish_or_one_of_more_frames_than_crops_is_refused(tmp_path):
     with pytest.raises(ValueError, match="finish_epochs must be >= 0, got -1"):
         SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), finish_epochs=-1)
     with pytest.raises(ValueError, match=r"finish_batch_size \(9\) must be at most batch_size \(8\)"):
         SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), finish_batch_size=9)
+    with pytest.raises(ValueError, match="unknown finish_norms 'frozen'; valid: batch, running"):
+        SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), finish_norms="frozen")
