@@ -231,11 +231,14 @@ def _label(tile: np.ndarray, text: str) -> np.ndarray:
 
 
 def _header(names: list[str]) -> np.ndarray:
+    """A white strip with each column's name; a name too long for its column is drawn smaller."""
     strip = np.full((20, TILE[0] * len(names), 3), 255, np.uint8)
+    font, room = cv2.FONT_HERSHEY_SIMPLEX, TILE[0] - 8
     for i, name in enumerate(names):
-        cv2.putText(
-            strip, name, (i * TILE[0] + 4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
-        )
+        scale = 0.45
+        while scale > 0.2 and cv2.getTextSize(name, font, scale, 1)[0][0] > room:
+            scale *= 0.95
+        cv2.putText(strip, name, (i * TILE[0] + 4, 14), font, scale, (0, 0, 0), 1, cv2.LINE_AA)
     return strip
 
 

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from driveguard.cli import main
-from driveguard.evaluate import evaluate
+from driveguard.evaluate import TILE, _header, evaluate
 from driveguard.segment import SegConfig, train_seg
 from driveguard.train import TrainConfig, train
 
@@ -238,3 +239,12 @@ def test_a_level_with_some_unchanged_frames_shows_the_mean_over_the_others():
         _psnr({"mse": 0.002, "psnr": 27.0, "unchanged_frames": 0, "frames": 40, "psnr_changed": 27.0})
         == "27.00"
     )
+
+
+def test_a_long_column_name_in_the_grid_stays_above_its_own_column():
+    long = "STAE(SSIM-MSE + 2 chroma-MSE) [stae-fin22]"
+    strip = _header([long, long])
+    # the first name reaches past the middle of its column but not into the next one
+    inked = np.flatnonzero((strip < 128).any(axis=(0, 2)))
+    assert inked.min() < TILE[0] // 2 and TILE[0] - 24 <= inked[inked < TILE[0] + 4].max() < TILE[0] - 2
+    assert (strip[:, TILE[0] : TILE[0] + 4] == 255).all()
