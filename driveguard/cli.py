@@ -266,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
             "max_steps": MAX_STEPS,
             "batch_size": dict(type=positive_int, help="crops per step"),
             "crop": CROP,
+            "channels": dict(type=positive_int, help="channels of the model past 1/8 resolution"),
             "lr": dict(type=float, help="peak of the warm-up + cosine schedule"),
             "warmup": WARMUP,
             "balance": dict(type=float, help="class weights (pixel share)^-BALANCE; 0: unweighted"),

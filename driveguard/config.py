@@ -136,6 +136,9 @@ class SegConfig:
     max_steps: int = 0
     batch_size: int = 8
     crop: tuple[int, int] = (256, 128)
+    # channels of the backbone past 1/8, of the ASPP head and of the decoder (96 before
+    # 2026-12-23: val mIoU 0.525 -> 0.535, clean test 0.490 -> 0.502, docs/results.md)
+    channels: int = 128
     # peak of a warm-up + cosine schedule (driveguard.train.cosine_lr)
     lr: float = 3e-3
     warmup: float = 0.05
@@ -167,6 +170,7 @@ class SegConfig:
 
     def __post_init__(self) -> None:
         _at_least(self, 1, "epochs", "batch_size", "val_frames")
+        _at_least(self, 8, "channels")
         _check_finish(self)
         if self.finish_norms not in ("batch", "running"):
             raise ValueError(f"unknown finish_norms {self.finish_norms!r}; valid: batch, running")

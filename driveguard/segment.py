@@ -2,12 +2,13 @@
 
 torchvision's DeepLabv3 does not import beside the CPU torch wheel this project pins, and
 the evaluation must train from scratch on 2 CPU cores, so this is a small DeepLabv3 of our
-own: a depthwise-separable backbone to 1/8 resolution with dilated convolutions, an atrous
-spatial pyramid pooling head (rates 2, 4, 6 and image pooling), DeepLabv3+'s decoder that
-joins the 1/4-resolution features, and bilinear upsampling. It is trained on clean
-train-town frames only, with no downloaded weights: 12 epochs of crops under a warm-up +
-cosine schedule, then 4 epochs of whole frames under a second, lower cosine (at test time the
-model sees whole frames: its image pooling and its context are then those it trained on),
+own: a depthwise-separable backbone to 1/8 resolution with dilated convolutions (128
+channels there, SegConfig.channels), an atrous spatial pyramid pooling head (rates 2, 4, 6
+and image pooling), DeepLabv3+'s decoder that joins the 1/4-resolution features, and
+bilinear upsampling. It is trained on clean train-town frames only, with no downloaded
+weights: 12 epochs of crops under a warm-up + cosine schedule, then 4 epochs of whole frames
+under a second, lower cosine (at test time the model sees whole frames: its image pooling
+and its context are then those it trained on),
 cross-entropy weighted by (class pixel share)^-0.5 so that rare classes count,
 crops at a scale drawn from [1/2, 2] (DeepLab's own augmentation: a facade that fills half
 the frame in a narrow street is then no new sight), and half the crops blurred and half given
@@ -23,7 +24,7 @@ back out (class_prior): weighted training over-predicts the rare classes.
 from __future__ import annotations
 
 import warnings
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -80,7 +81,7 @@ class SegNet(nn.Module):
 
     arch = "deeplabv3plus-sep-1"
 
-    def __init__(self, n_classes: int = classes.N_CLASSES, width: int = 96) -> None:
+    def __init__(self, n_classes: int = classes.N_CLASSES, width: int = 128) -> None:
         super().__init__()
         self.stem = nn.Sequential(
             nn.Conv2d(3, 32, 3, stride=2, padding=1, bias=False),
@@ -328,11 +329,14 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         zoom=cfg.zoom,
     )
     SegFrames(cfg.data, "val")  # fail now if there is no val split
-    model = SegNet().to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     ckpt = open_run(out, resume, device)
     if ckpt is not None:
         _check_segnet(ckpt, out / LAST, f"delete {out} to train a new one there, or choose another --out")
+        # a resumed run keeps its model's channels (one from before the field was 96 wide)
+        cfg = replace(cfg, channels=checkpoint_channels(ckpt))
+    model = SegNet(width=cfg.channels).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    if ckpt is not None:
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
     steps_per_epoch = max(1, len(data) // cfg.batch_size)
@@ -396,15 +400,21 @@ def load_segnet(run: str | Path, device: torch.device) -> SegNet:
         path,
         f"train a new one with `driveguard train-seg --out {run}-new` (or delete {run})",
     )
-    model = SegNet().to(device)
-    model.load_state_dict(ckpt["model"])
     cfg = ckpt["config"]
+    model = SegNet(width=checkpoint_channels(ckpt)).to(device)
+    model.load_state_dict(ckpt["model"])
     weights = ckpt.get("class_weights")
     if weights is None:  # a checkpoint from before the class prior
         weights = _recount_weights(cfg, path)
     adjust = cfg.get("logit_adjust", SegConfig.logit_adjust)
     model.prior = class_prior(torch.tensor(weights), adjust).to(device)
     return model.eval()
+
+
+def checkpoint_channels(ckpt: dict[str, Any]) -> int:
+    """The channels of a checkpoint's model, read from its weights (a checkpoint saved before
+    SegConfig.channels has none in its config)."""
+    return int(ckpt["model"]["classifier.weight"].shape[1])
 
 
 def _recount_weights(cfg: dict[str, Any], path: Path) -> list[float]:

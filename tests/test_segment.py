@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -208,6 +209,22 @@ def test_zoomed_crops_keep_labels_and_pixels_together(data):
         widths += np.diff(edges).tolist()  # the stripes whole in the crop
     # the stripes appear wider and narrower than the frame's 8 px
     assert max(widths) > 10 and min(widths) < 6
+
+
+def test_a_narrower_model_trains_checkpoints_and_loads_with_its_channels(data, tmp_path):
+    cfg = SegConfig(data=str(data), out=str(tmp_path / "seg"), max_steps=1, batch_size=2, crop=(64, 32),
+                    channels=16, val_frames=1, device="cpu")  # fmt: skip
+    train_seg(cfg, progress=False)
+    model = load_segnet(tmp_path / "seg", torch.device("cpu"))
+    assert model.classifier.in_channels == 16 and model.head.project[0].out_channels == 16
+    assert model(torch.rand(1, 3, 32, 64)).shape == (1, classes.N_CLASSES, 32, 64)
+    # resumed under the default channels, the run goes on with its own model's
+    train_seg(dataclasses.replace(cfg, channels=SegConfig.channels, max_steps=2), resume=True, progress=False)
+    ckpt = checkpoint.load(tmp_path / "seg" / "last.pt")
+    assert ckpt["step"] == 2 and ckpt["config"]["channels"] == 16
+    assert load_segnet(tmp_path / "seg", torch.device("cpu")).classifier.in_channels == 16
+    with pytest.raises(ValueError, match="channels must be >= 8, got 4"):
+        SegConfig(data=str(data), out=str(tmp_path / "s"), channels=4)
 
 
 def test_a_zoom_under_1_is_refused(tmp_path):
