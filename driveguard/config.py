@@ -137,7 +137,7 @@ class SegConfig:
     batch_size: int = 8
     crop: tuple[int, int] = (256, 128)
     # channels of the backbone past 1/8, of the ASPP head and of the decoder (96 before
-    # 2026-12-23: val mIoU 0.525 -> 0.535, clean test 0.490 -> 0.502, docs/results.md)
+    # 2026-12-23: val mIoU 0.525 -> 0.537, clean test 0.490 -> 0.502, docs/results.md)
     channels: int = 128
     # peak of a warm-up + cosine schedule (driveguard.train.cosine_lr)
     lr: float = 3e-3

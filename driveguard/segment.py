@@ -81,7 +81,7 @@ class SegNet(nn.Module):
 
     arch = "deeplabv3plus-sep-1"
 
-    def __init__(self, n_classes: int = classes.N_CLASSES, width: int = 128) -> None:
+    def __init__(self, n_classes: int = classes.N_CLASSES, width: int = SegConfig.channels) -> None:
         super().__init__()
         self.stem = nn.Sequential(
             nn.Conv2d(3, 32, 3, stride=2, padding=1, bias=False),
@@ -332,7 +332,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     ckpt = open_run(out, resume, device)
     if ckpt is not None:
         _check_segnet(ckpt, out / LAST, f"delete {out} to train a new one there, or choose another --out")
-        # a resumed run keeps its model's channels (one from before the field was 96 wide)
+        # a resumed run keeps its model's channels, as its weights have them
         cfg = replace(cfg, channels=checkpoint_channels(ckpt))
     model = SegNet(width=cfg.channels).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
