@@ -98,6 +98,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         cross_profile=args.cross_profile,
         progress=not args.quiet,
         detector=args.detector,
+        clean_chroma=args.clean_chroma,
     )
     print((Path(args.out) / "table.md").read_text(encoding="utf-8").split("\n## ")[0])
     return 0
@@ -325,6 +326,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.add_argument(
         "--detector", metavar="DETECT_RUN", help="a `driveguard train-detect` run: AUROC and gated rows"
+    )
+    p.add_argument(
+        "--clean-chroma",
+        action="store_true",
+        help="also each restorer's output with the clean frame's chroma: how much of the loss is colour",
     )
     p.set_defaults(func=_cmd_eval)
     p = sub.add_parser("train-detect", help="train the attack detector: P(attacked) and a level per frame")

@@ -26,7 +26,7 @@ from driveguard.detect import detection_report, format_detection, load_detector
 from driveguard.detect import predict as detect_predict
 from driveguard.filters import FILTERS, choose_parameters, get_filter
 from driveguard.loop import pick_device
-from driveguard.metrics import Confusion, image_metrics, relative_drop
+from driveguard.metrics import Confusion, image_metrics, relative_drop, with_chroma
 from driveguard.segment import load_segnet, predict
 from driveguard.train import load_restorer
 from simdata.classes import CLASSES, colorize
@@ -37,6 +37,11 @@ METRICS = ("mse", "psnr", "ssim", "pixel_accuracy", "miou")
 # (driveguard.metrics.colour_kept; 1 is best, so not among the metrics a method wins on)
 IMAGE_METRICS = ("mse", "psnr", "ssim", "colour")
 REPORTED = (*METRICS, "colour")  # the means over levels 1-4 and the CSV's columns
+# rows that are a restorer itself under other conditions, not rival methods: restored only
+# where the detector flags the frame, and its output with the clean frame's chroma put back
+GATED = " gated"
+CLEAN_CHROMA = " + clean chroma"
+VARIANTS = (GATED, CLEAN_CHROMA)
 
 # The paper's Table 2 (its own data: Cityscapes and CARLA, averaged over its noise levels;
 # segmentation on CARLA): MSE, PSNR, SSIM, pixel accuracy, IoU. Shown beside ours for reference.
@@ -93,12 +98,15 @@ def evaluate(
     cross_profile: bool = False,
     progress: bool = False,
     detector: str | None = None,
+    clean_chroma: bool = False,
 ) -> dict[str, Any]:
     """Evaluate and write table.md, results.json, results.csv and grid.png into `out`.
 
     The attacks are the profile the restorers were trained under (see choose_profile). With
     a `detector` run, each restorer also gets a gated row (restore only the frames the
-    detector flags) and the report an attack-detection section."""
+    detector flags) and the report an attack-detection section. With `clean_chroma`, each
+    restorer also gets a row of its output's luma with the clean frame's chroma: how much
+    of what segmentation loses on its output is colour."""
     dev = pick_device(device)
     segnet = load_segnet(seg_run, dev)
     loaded = [load_restorer(Path(r), dev) for r in runs]
@@ -128,7 +136,9 @@ def evaluate(
     methods = ["unguarded", *filters, *(name for name, _ in restorers)]
     gate = load_detector(detector, dev) if detector else None
     if gate is not None:
-        methods += [f"{name} gated" for name, _ in restorers]
+        methods += [f"{name}{GATED}" for name, _ in restorers]
+    if clean_chroma:
+        methods += [f"{name}{CLEAN_CHROMA}" for name, _ in restorers]
     # the grid shows the attacked frame, the median filter and up to two restorers
     shown = ["unguarded", "median", *[name for name, _ in restorers][-2:]]
     results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
@@ -155,7 +165,10 @@ def evaluate(
             if gate is not None:
                 flagged = detect_predict(gate, s["degraded"][None].to(dev))[0][0] > gate.threshold
                 for name, _ in restorers:
-                    outputs[f"{name} gated"] = outputs[name] if flagged else degraded
+                    outputs[f"{name}{GATED}"] = outputs[name] if flagged else degraded
+            if clean_chroma:
+                for name, _ in restorers:
+                    outputs[f"{name}{CLEAN_CHROMA}"] = with_chroma(outputs[name], clean)
             for name, img in outputs.items():
                 m = image_metrics(img.astype(np.float32), clean)
                 for k in IMAGE_METRICS:
@@ -327,6 +340,16 @@ def _table(report: dict[str, Any]) -> str:
         "`psnr` count an unchanged frame as 100 dB (`psnr_changed` and `unchanged_frames` beside it). "
         "Colour kept, in the tables per level: the least-squares slope of a frame's chroma (8x8 block "
         "means less their grey) on the clean frame's; 1 keeps its colour, 0.8 greys it by a fifth.",
+        *(
+            [
+                "",
+                f"A row ending `{CLEAN_CHROMA}` is the restorer's output with its chroma (Cr, Cb of "
+                "YCrCb) replaced by the clean frame's: what segmentation would read had it lost no "
+                "colour, an upper bound, not a method.",
+            ]
+            if any(m.endswith(CLEAN_CHROMA) for m in report["methods"])
+            else []
+        ),
         "",
         "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU | mIoU drop from clean "
         "| paper MSE | paper PSNR | paper SSIM | paper pixel accuracy | paper IoU |",
@@ -443,11 +466,11 @@ def findings(report: dict[str, Any]) -> str:
         lines.append(f"2. Loss functions: not measured ({', '.join(missing(*names))} not evaluated).")
     # 3. STAE is best on every metric: the paper's STAE(SSIM-MSE), else one trained with terms
     # added to that loss (make train's, "STAE(SSIM-MSE + 2 chroma-MSE)")
-    candidates = [m for m in mean if m.startswith("STAE(SSIM-MSE") and not m.endswith(" gated")]
+    candidates = [m for m in mean if m.startswith("STAE(SSIM-MSE") and not m.endswith(VARIANTS)]
     stae = min(candidates, key=len, default=None)  # the plain one has the shortest name
     if stae is not None:
-        # a gated row is STAE itself on fewer frames, not a rival method
-        others = [m for m in report["methods"] if m != stae and not m.endswith(" gated")]
+        # a gated or clean-chroma row is STAE itself under other conditions, not a rival method
+        others = [m for m in report["methods"] if m != stae and not m.endswith(VARIANTS)]
         lost = {k: [m for m in others if not _better(mean[stae][k], mean[m][k], k)] for k in METRICS}
         ok = not any(lost.values())
         detail = "; ".join(f"{k}: behind {', '.join(v)}" for k, v in lost.items() if v) or "best on all"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 import torch
 
@@ -25,6 +26,17 @@ def image_metrics(restored: np.ndarray, clean: np.ndarray) -> dict[str, float]:
         "ssim": float(ssim(_tensor(restored), _tensor(clean))),
         "colour": colour_kept(restored, clean),
     }
+
+
+def with_chroma(image: np.ndarray, source: np.ndarray) -> np.ndarray:
+    """`image`'s luma (Y of YCrCb) with `source`'s chroma (Cr and Cb): (H, W, 3) float32 in
+    [0, 1]. With the clean frame as source, what a restorer's output would segment to had it
+    lost no colour."""
+    if image.shape != source.shape:
+        raise ValueError(f"shapes differ: {image.shape} vs {source.shape}")
+    out = cv2.cvtColor(np.ascontiguousarray(image, dtype=np.float32), cv2.COLOR_RGB2YCrCb)
+    out[..., 1:] = cv2.cvtColor(np.ascontiguousarray(source, dtype=np.float32), cv2.COLOR_RGB2YCrCb)[..., 1:]
+    return np.clip(cv2.cvtColor(out, cv2.COLOR_YCrCb2RGB), 0.0, 1.0)
 
 
 def _block_chroma(image: np.ndarray, block: int) -> torch.Tensor:

@@ -122,6 +122,24 @@ def test_two_runs_of_one_configuration_are_told_apart(runs, tmp_path):
     assert report["methods"][-2:] == ["STAE(SSIM-MSE) [stae]", "STAE(SSIM-MSE) [stae-long]"]
 
 
+def test_clean_chroma_rows_score_the_output_with_the_clean_colour(runs, tmp_path):
+    root, data = runs
+    out = tmp_path / "r"
+    args = ["eval", "--data", str(data), "--seg", str(root / "seg"), "--runs", str(root / "stae")]
+    assert main([*args, "--out", str(out), "--frames", "1", "--device", "cpu", "-q", "--clean-chroma"]) == 0
+    report = json.loads((out / "results.json").read_text())
+    assert report["methods"][-2:] == ["STAE(SSIM-MSE)", "STAE(SSIM-MSE) + clean chroma"]
+    for level in ("1", "4"):
+        plain, oracle = (report["per_level"][m][level] for m in report["methods"][-2:])
+        # the clean frame's colour exactly, the restorer's brightness: not the plain row
+        assert oracle["colour"] == pytest.approx(1.0, abs=0.02) and oracle["mse"] != plain["mse"]
+    table = (out / "table.md").read_text()
+    assert "| STAE(SSIM-MSE) + clean chroma |" in table and "an upper bound, not a method" in table
+    # an upper bound is no rival: finding 3 judges STAE against the other methods only
+    finding = next(ln for ln in (out / "findings.md").read_text().splitlines() if ln.startswith("3."))
+    assert "clean chroma" not in finding
+
+
 def test_eval_names_missing_checkpoints(runs, tmp_path, capsys):
     root, data = runs
     args = ["eval", "--data", str(data), "--seg", str(root / "seg"), "--out", str(tmp_path / "r")]

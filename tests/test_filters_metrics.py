@@ -7,7 +7,7 @@ import pytest
 
 from driveguard.degrade import Attack
 from driveguard.filters import FILTERS, choose_parameters, get_filter
-from driveguard.metrics import Confusion, colour_kept, image_metrics, relative_drop
+from driveguard.metrics import Confusion, colour_kept, image_metrics, relative_drop, with_chroma
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +55,24 @@ def test_colour_kept_is_the_share_of_chroma_a_frame_keeps():
     assert colour_kept((clean + checker).astype(np.float32), clean) == pytest.approx(1.0)
     assert colour_kept(np.full((16, 16, 3), 0.5, np.float32), np.full((16, 16, 3), 0.3, np.float32)) == 1.0
     assert image_metrics(clean, clean)["colour"] == pytest.approx(1.0)
+
+
+def test_with_chroma_keeps_the_brightness_and_takes_the_colour():
+    rng = np.random.default_rng(0)
+    # colours that stay inside RGB on the grey frame's brightness (no clipping)
+    coloured = rng.uniform(0.35, 0.65, (16, 24, 3)).astype(np.float32)
+    grey = np.repeat(rng.uniform(0.4, 0.6, (16, 24, 1)), 3, axis=2).astype(np.float32)
+    out = with_chroma(grey, coloured)
+    assert out.dtype == np.float32 and out.shape == grey.shape
+    luma = np.array([0.299, 0.587, 0.114], np.float32)
+    # the grey frame's brightness, the coloured frame's colour (each pixel less its grey)
+    np.testing.assert_allclose(out @ luma, grey @ luma, atol=2e-3)
+    chroma = lambda x: x - x @ luma[:, None]  # noqa: E731
+    np.testing.assert_allclose(chroma(out), chroma(coloured), atol=2e-3)
+    assert colour_kept(out, coloured) == pytest.approx(1.0, abs=0.01) and colour_kept(grey, coloured) == 0
+    np.testing.assert_allclose(with_chroma(coloured, coloured), coloured, atol=3e-4)
+    with pytest.raises(ValueError, match="shapes differ"):
+        with_chroma(grey, coloured[:8])
 
 
 def test_confusion_matrix_accuracy_and_iou():
