@@ -326,6 +326,12 @@ def _psnr(r: dict[str, Any]) -> str:
 
 
 def _table(report: dict[str, Any]) -> str:
+    oracle_note = [
+        "",
+        f"A row ending `{CLEAN_CHROMA}` is the restorer's output with its chroma (Cr, Cb of YCrCb) "
+        "replaced by the clean frame's: what segmentation would read had it lost no colour, an "
+        "upper bound, not a method.",
+    ]
     lines = [
         "# Results on the test town",
         "",
@@ -340,16 +346,7 @@ def _table(report: dict[str, Any]) -> str:
         "`psnr` count an unchanged frame as 100 dB (`psnr_changed` and `unchanged_frames` beside it). "
         "Colour kept, in the tables per level: the least-squares slope of a frame's chroma (8x8 block "
         "means less their grey) on the clean frame's; 1 keeps its colour, 0.8 greys it by a fifth.",
-        *(
-            [
-                "",
-                f"A row ending `{CLEAN_CHROMA}` is the restorer's output with its chroma (Cr, Cb of "
-                "YCrCb) replaced by the clean frame's: what segmentation would read had it lost no "
-                "colour, an upper bound, not a method.",
-            ]
-            if any(m.endswith(CLEAN_CHROMA) for m in report["methods"])
-            else []
-        ),
+        *(oracle_note if any(m.endswith(CLEAN_CHROMA) for m in report["methods"]) else []),
         "",
         "| method | MSE | PSNR | SSIM | pixel accuracy | mIoU | mIoU drop from clean "
         "| paper MSE | paper PSNR | paper SSIM | paper pixel accuracy | paper IoU |",
@@ -465,7 +462,7 @@ def findings(report: dict[str, Any]) -> str:
     else:
         lines.append(f"2. Loss functions: not measured ({', '.join(missing(*names))} not evaluated).")
     # 3. STAE is best on every metric: the paper's STAE(SSIM-MSE), else one trained with terms
-    # added to that loss (make train's, "STAE(SSIM-MSE + 2 chroma-MSE)")
+    # added to that loss (make train's, "STAE(SSIM-MSE + 8 chroma-MSE)")
     candidates = [m for m in mean if m.startswith("STAE(SSIM-MSE") and not m.endswith(VARIANTS)]
     stae = min(candidates, key=len, default=None)  # the plain one has the shortest name
     if stae is not None:
