@@ -24,7 +24,7 @@ back out (class_prior): weighted training over-predicts the rare classes.
 from __future__ import annotations
 
 import warnings
-from dataclasses import asdict, replace
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -313,9 +313,37 @@ class _Segmenter:
         }
 
 
+# what `driveguard train-seg --resume` takes from the command line; the rest is the run's own
+RESUME_MAY_CHANGE = (
+    "epochs",
+    "max_steps",
+    "data",
+    "out",
+    "device",
+    "finish_epochs",
+    "finish_batch_size",
+    "finish_lr",
+    "finish_norms",
+)
+
+
+def seg_config_from_checkpoint(ckpt: dict[str, Any]) -> SegConfig:
+    """The SegConfig a checkpoint was trained with; its channels read from its weights (a
+    checkpoint saved before SegConfig.channels has none in its config), a setting it does
+    not name at today's default."""
+    saved = {**ckpt["config"], "channels": checkpoint_channels(ckpt)}
+    saved["crop"] = tuple(saved["crop"])
+    return SegConfig(**{f.name: saved[f.name] for f in fields(SegConfig) if f.name in saved})
+
+
 def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
     """Train the segmentation model on clean train frames; returns the last val metrics."""
     out, device = Path(cfg.out), pick_device(cfg.device)
+    ckpt = open_run(out, resume, device)
+    if ckpt is not None:
+        _check_segnet(ckpt, out / LAST, f"delete {out} to train a new one there, or choose another --out")
+        # the run's own settings; only how long, where and its finish may change
+        cfg = replace(seg_config_from_checkpoint(ckpt), **{k: getattr(cfg, k) for k in RESUME_MAY_CHANGE})
     torch.manual_seed(cfg.seed)
     data = SegFrames(
         cfg.data,
@@ -329,11 +357,6 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
         zoom=cfg.zoom,
     )
     SegFrames(cfg.data, "val")  # fail now if there is no val split
-    ckpt = open_run(out, resume, device)
-    if ckpt is not None:
-        _check_segnet(ckpt, out / LAST, f"delete {out} to train a new one there, or choose another --out")
-        # a resumed run keeps its model's channels, as its weights have them
-        cfg = replace(cfg, channels=checkpoint_channels(ckpt))
     model = SegNet(width=cfg.channels).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     if ckpt is not None:

@@ -227,6 +227,19 @@ def test_a_narrower_model_trains_checkpoints_and_loads_with_its_channels(data, t
         SegConfig(data=str(data), out=str(tmp_path / "s"), channels=4)
 
 
+def test_a_resumed_run_keeps_its_own_settings_but_how_long_where_and_its_finish(data, tmp_path):
+    cfg = SegConfig(data=str(data), out=str(tmp_path / "seg"), max_steps=1, batch_size=2, crop=(64, 32),
+                    channels=16, lr=1e-3, quality=0.0, zoom=1.0, val_frames=1, device="cpu")  # fmt: skip
+    train_seg(cfg, progress=False)
+    # the command line's defaults, as `train-seg --resume` without the run's flags gives them
+    again = SegConfig(data=str(data), out=str(tmp_path / "seg"), max_steps=2, finish_lr=1e-4, device="cpu")
+    train_seg(again, resume=True, progress=False)
+    saved = checkpoint.load(tmp_path / "seg" / "last.pt")["config"]
+    assert saved["max_steps"] == 2 and saved["finish_lr"] == 1e-4
+    assert (saved["batch_size"], tuple(saved["crop"]), saved["channels"]) == (2, (64, 32), 16)
+    assert (saved["lr"], saved["quality"], saved["zoom"], saved["val_frames"]) == (1e-3, 0.0, 1.0, 1)
+
+
 def test_a_zoom_under_1_is_refused(tmp_path):
     with pytest.raises(ValueError, match="zoom is the largest scale factor, at least 1"):
         SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), zoom=0.5)
