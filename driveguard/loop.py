@@ -17,7 +17,7 @@ import csv
 import math
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -99,6 +99,13 @@ def open_run(out: Path, resume: bool, device: torch.device | str, what: str = "r
         )
         raise FileExistsError(f"{out} already holds a {what}; {hint}")
     return None
+
+
+def resumed_config(saved, given, may_change: tuple[str, ...]):
+    """The config a resumed run goes on with: `saved`, the run's own (from its checkpoint),
+    but for the fields named in `may_change` (how long, where, its finish), taken from
+    `given`, the command line's."""
+    return replace(saved, **{name: getattr(given, name) for name in may_change})
 
 
 class Trainer(Protocol):

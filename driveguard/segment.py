@@ -24,7 +24,7 @@ back out (class_prior): weighted training over-predicts the rare classes.
 from __future__ import annotations
 
 import warnings
-from dataclasses import asdict, fields, replace
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,16 @@ from driveguard import checkpoint
 from driveguard.checkpoint import LAST
 from driveguard.config import SegConfig
 from driveguard.data import FrameCache, check_crop, load_split
-from driveguard.loop import Plan, batch_indices, cosine_lr, fit, norms_from_batches, open_run, pick_device
+from driveguard.loop import (
+    Plan,
+    batch_indices,
+    cosine_lr,
+    fit,
+    norms_from_batches,
+    open_run,
+    pick_device,
+    resumed_config,
+)
 from driveguard.metrics import IGNORE, Confusion
 from driveguard.models import SeparableConv
 from simdata import classes
@@ -313,7 +322,8 @@ class _Segmenter:
         }
 
 
-# what `driveguard train-seg --resume` takes from the command line; the rest is the run's own
+# what `driveguard train-seg --resume` takes from the command line: how long, where and the
+# finish; the rest is the run's own
 RESUME_MAY_CHANGE = (
     "epochs",
     "max_steps",
@@ -342,8 +352,7 @@ def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) ->
     ckpt = open_run(out, resume, device)
     if ckpt is not None:
         _check_segnet(ckpt, out / LAST, f"delete {out} to train a new one there, or choose another --out")
-        # the run's own settings; only how long, where and its finish may change
-        cfg = replace(seg_config_from_checkpoint(ckpt), **{k: getattr(cfg, k) for k in RESUME_MAY_CHANGE})
+        cfg = resumed_config(seg_config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE)
     torch.manual_seed(cfg.seed)
     data = SegFrames(
         cfg.data,

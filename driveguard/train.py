@@ -30,7 +30,16 @@ from driveguard.config import TrainConfig
 from driveguard.data import Augment, CityscapesFrames, Joined, RestorationFrames
 from driveguard.degrade import CLEAN_SHARE, DEFAULT_PROFILE
 from driveguard.filters import get_filter
-from driveguard.loop import Plan, batch_indices, cosine_lr, fit, norms_from_batches, open_run, pick_device
+from driveguard.loop import (
+    Plan,
+    batch_indices,
+    cosine_lr,
+    fit,
+    norms_from_batches,
+    open_run,
+    pick_device,
+    resumed_config,
+)
 from driveguard.losses import SSIM_WEIGHT, get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
 
@@ -312,6 +321,22 @@ class _Restorer:
         }
 
 
+# what `driveguard train --resume` takes from the command line: how long, where, how fast,
+# and the finish (a finished run given one goes on with it); the rest is the run's own
+RESUME_MAY_CHANGE = (
+    "epochs",
+    "max_steps",
+    "data",
+    "out",
+    "device",
+    "workers",
+    "precision",
+    "finish_epochs",
+    "finish_batch_size",
+    "finish_lr",
+)
+
+
 def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
     """Train (or continue) the run in cfg.out; returns the last validation metrics.
 
@@ -331,21 +356,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
                 f"{out / LAST} holds a {ckpt['model_name']} model, but this run asks for {cfg.model}; "
                 f"use --model {ckpt['model_name']}, or another --out"
             )
-        # the run's own settings; only how long, where and how fast may change
-        cfg = dataclasses.replace(
-            config_from_checkpoint(ckpt),
-            epochs=cfg.epochs,
-            max_steps=cfg.max_steps,
-            data=cfg.data,
-            out=cfg.out,
-            device=cfg.device,
-            workers=cfg.workers,
-            precision=cfg.precision,
-            # a finished run given a finish goes on with it
-            finish_epochs=cfg.finish_epochs,
-            finish_batch_size=cfg.finish_batch_size,
-            finish_lr=cfg.finish_lr,
-        )
+        cfg = resumed_config(config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE)
     model = get_model(cfg.model, **(model_args(ckpt) if ckpt else {"stem": cfg.stem})).to(device)
     if device.type == "cpu":
         model = model.to(memory_format=torch.channels_last)
