@@ -151,21 +151,26 @@ def add_flat(
     """A horizontal polygon at height z, facing up (or down), UVs repeating every uv_m metres
     (its outline simplified first unless `simplify` is False: see triangulate)."""
     v2, f = triangulate(polygon, simplify=simplify)
-    if len(f) == 0:
+    _add_triangles(mesh, v2, f, z, uv_m=uv_m, cell=cell, up=up)
+
+
+def _add_triangles(
+    mesh: MeshData, v2: np.ndarray, faces: np.ndarray, z: float, *, uv_m: float, cell: int, up: bool
+) -> None:
+    """Horizontal triangles (vertices v2 (N, 2) at height z), each wound to face up (or down)."""
+    if len(faces) == 0:
         return
-    pos = np.column_stack([v2, np.full(len(v2), z)])
-    normal = np.array([0.0, 0.0, 1.0 if up else -1.0])
-    faces = _orient(pos, f, normal)
-    mesh.add(pos, faces, np.tile(normal, (len(pos), 1)), v2 / uv_m, cell)
-
-
-def _orient(pos: np.ndarray, faces: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """Flip triangles whose winding disagrees with `normal` (counter-clockwise is front)."""
-    a, b, c = pos[faces[:, 0]], pos[faces[:, 1]], pos[faces[:, 2]]
-    wrong = np.einsum("ij,j->i", np.cross(b - a, c - a), normal) < 0
+    a, b, c = v2[faces[:, 0]], v2[faces[:, 1]], v2[faces[:, 2]]
+    # the vertical part of (b - a) x (c - a): its sign is the triangle's winding
+    turn = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    wrong = turn < 0 if up else turn > 0
     faces = faces.copy()
     faces[wrong] = faces[wrong][:, ::-1]
-    return faces
+    pos = np.empty((len(v2), 3))
+    pos[:, :2], pos[:, 2] = v2, z
+    normals = np.zeros((len(v2), 3))
+    normals[:, 2] = 1.0 if up else -1.0
+    mesh.add(pos, faces, normals, v2 / uv_m, cell)
 
 
 def add_walls(
@@ -181,16 +186,20 @@ def add_walls(
 ) -> None:
     """Vertical quads along a closed ring (N, 2) from z0 to z1; u runs along the ring."""
     ring = np.asarray(ring, np.float64)
-    if np.allclose(ring[0], ring[-1]):
+    first, last = ring[0], ring[-1]
+    # closed when the last point is the first (numpy's allclose, written out: it is slow)
+    if abs(first[0] - last[0]) <= 1e-8 + 1e-5 * abs(last[0]) and abs(first[1] - last[1]) <= 1e-8 + 1e-5 * abs(
+        last[1]
+    ):
         ring = ring[:-1]
     if len(ring) < 2:
         return
-    a, b = ring, np.roll(ring, -1, axis=0)
+    a, b = ring, np.concatenate([ring[1:], ring[:1]])
+    signed_area = 0.5 * np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])
     seg = b - a
     length = np.hypot(seg[:, 0], seg[:, 1])
     keep = length > 1e-6
     a, b, seg, length = a[keep], b[keep], seg[keep], length[keep]
-    signed_area = 0.5 * np.sum(ring[:, 0] * np.roll(ring[:, 1], -1) - np.roll(ring[:, 0], -1) * ring[:, 1])
     # for a counter-clockwise ring the outward normal of a segment (dx, dy) is (dy, -dx)
     sign = 1.0 if (signed_area > 0) == outward else -1.0
     normal2 = sign * np.column_stack([seg[:, 1], -seg[:, 0]]) / length[:, None]
@@ -204,17 +213,29 @@ def add_walls(
     uv[:, 1, 0] = uv[:, 2, 0] = (u_start + length) / u_m
     uv[:, :2, 1], uv[:, 2:, 1] = z0 / v_m, z1 / v_m
     normals = np.repeat(np.column_stack([normal2, np.zeros(n)])[:, None, :], 4, axis=1)
-    quad = np.array([[0, 1, 2], [0, 2, 3]])
+    # each quad's two triangles (a, b, b up) and (a, b up, a up) turn one way: (b - a) x (up)
+    # is (dy, -dx, 0) times z1 - z0, along the normal when sign * (z1 - z0) > 0
+    quad = np.array([[0, 1, 2], [0, 2, 3]] if sign * (z1 - z0) >= 0 else [[2, 1, 0], [3, 2, 0]])
     faces = (quad[None, :, :] + 4 * np.arange(n)[:, None, None]).reshape(-1, 3)
-    pos, normals = pos.reshape(-1, 3), normals.reshape(-1, 3)
-    faces = orient_each(pos, faces, normals)
-    mesh.add(pos, faces, normals, uv.reshape(-1, 2), cell)
+    mesh.add(pos.reshape(-1, 3), faces, normals.reshape(-1, 3), uv.reshape(-1, 2), cell)
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """np.cross of (N, 3) arrays: the same numbers, without its cost per call."""
+    return np.stack(
+        [
+            u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
+            u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+            u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
+        ],
+        axis=1,
+    )
 
 
 def orient_each(pos: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Faces with their winding turned where needed to face along the first vertex's normal."""
     a, b, c = pos[faces[:, 0]], pos[faces[:, 1]], pos[faces[:, 2]]
-    wrong = np.einsum("ij,ij->i", np.cross(b - a, c - a), normals[faces[:, 0]]) < 0
+    wrong = np.einsum("ij,ij->i", _cross(b - a, c - a), normals[faces[:, 0]]) < 0
     faces = faces.copy()
     faces[wrong] = faces[wrong][:, ::-1]
     return faces
@@ -247,11 +268,23 @@ def add_prism(
 
 def rect(center: tuple[float, float], length_m: float, width_m: float, yaw_rad: float) -> Polygon:
     """A rectangle centred at `center`, `length_m` along heading `yaw_rad`."""
+    return Polygon(_rect_corners(center, length_m, width_m, yaw_rad))
+
+
+def _rect_corners(center, length_m: float, width_m: float, yaw_rad: float) -> np.ndarray:
+    """rect's four corners (4, 2), counter-clockwise for a positive length and width."""
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     hl, hw = length_m / 2.0, width_m / 2.0
     corners = np.array([[-hl, -hw], [hl, -hw], [hl, hw], [-hl, hw]])
     rot = np.array([[c, -s], [s, c]])
-    return Polygon(corners @ rot.T + np.asarray(center))
+    return corners @ rot.T + np.asarray(center)
+
+
+# What add_prism makes of a box's footprint, without shapely and earcut: the outline is the
+# four corners closed by the first (simplification drops none unless a side is narrower than
+# _BOX_DIRECT_M), and earcut cuts that ring into these two triangles
+_BOX_DIRECT_M = 0.05
+_RECT_FACES = np.array([[3, 0, 1], [3, 1, 2]])
 
 
 def add_box(
@@ -265,11 +298,17 @@ def add_box(
 ) -> None:
     """An oriented box: size (length along yaw, width, height), centre at its middle."""
     length, width, height = size
-    footprint = rect(center[:2], length, width, yaw_rad)
+    corners = _rect_corners(center[:2], length, width, yaw_rad)
     z0 = center[2] - height / 2.0
+    if min(length, width) >= _BOX_DIRECT_M:  # a world has thousands: the same meshes, faster
+        ring = np.concatenate([corners, corners[:1]])
+        add_walls(mesh, ring, z0, z0 + height, u_m=uv_m, v_m=uv_m, cell=cell)
+        _add_triangles(mesh, ring, _RECT_FACES, z0 + height, uv_m=uv_m, cell=cell, up=True)
+        _add_triangles(mesh, ring, _RECT_FACES, z0, uv_m=uv_m, cell=cell, up=False)
+        return
     add_prism(
         mesh,
-        footprint,
+        Polygon(corners),
         z0,
         z0 + height,
         side_u_m=uv_m,
