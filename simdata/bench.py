@@ -52,7 +52,9 @@ def _loop(
     crowd around the camera on a few frames."""
     from simdata.render.renderer import Renderer  # noqa: PLC0415 - OpenGL when a bench runs
 
+    t_world = time.perf_counter()
     world, atlas, info = load_world(Path(town_dir))
+    world_s = time.perf_counter() - t_world
     camera = Camera(*size)
     light = lighting(preset(weather))
     per_frame: dict[str, list[float]] = {stage: [] for stage in STAGES}
@@ -92,7 +94,7 @@ def _loop(
                 if index - warmup_frames in counted:
                     crowd.append(_crowd(snap, pose[:2, 3]))
         wall = time.perf_counter() - start
-    return {"per_frame": per_frame, "wall_s": wall, "crowd": crowd, "style": info.style}
+    return {"per_frame": per_frame, "wall_s": wall, "crowd": crowd, "style": info.style, "world_s": world_s}
 
 
 def _init_worker(threads: int, barrier) -> None:
@@ -156,6 +158,8 @@ def run_bench(
         "town": loops[0]["style"],
         "weather": weather,
         "antialias": antialias,
+        # the static world (meshes, textures) a process builds once per town it records
+        "world_build_s": round(statistics.median(lp["world_s"] for lp in loops), 2),
         "median_ms": {stage: round(1000 * statistics.median(v), 2) for stage, v in per_frame.items()},
         # per loop (with workers > 1: the median of the loops, each measured beside the others)
         "fps_sim_render": round(statistics.median(rates), 1),
@@ -185,6 +189,8 @@ def format_report(result: dict[str, Any]) -> str:
             f"  within 150 m  {result['vehicles_within_150m']} vehicles, "
             f"{result['pedestrians_within_150m']} pedestrians (median frame)"
         )
+    if "world_build_s" in result:
+        lines.append(f"  world build  {result['world_build_s']:8.2f} s once per town and process")
     for stage, value in result["median_ms"].items():
         lines.append(f"  {stage:13s} {value:8.2f} ms")
     per = "per loop " if workers > 1 else ""

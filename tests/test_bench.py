@@ -34,8 +34,9 @@ def test_two_loops_at_once_report_what_they_make_together(towns_dir):
     # the machine's rate: both loops' rates summed, above either loop's own
     assert result["fps_all_sim_render"] > 1.5 * result["fps_sim_render"] > 0
     assert result["fps_all_wall"] > 0
+    assert result["world_build_s"] > 0  # each loop built the town's world before its frames
     report = format_report(result)
-    assert "2 loops at once" in report and "all loops" in report
+    assert "2 loops at once" in report and "all loops" in report and "world build" in report
     assert json.loads(report.splitlines()[-1]) == result
 
 
