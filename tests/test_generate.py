@@ -153,6 +153,26 @@ def test_killing_a_run_with_workers_ends_every_process_of_it(towns_dir, tmp_path
             os.kill(pid, signal.SIGKILL)
 
 
+def test_a_process_builds_a_towns_world_once_wherever_its_folder(towns_dir, tmp_path, monkeypatch):
+    from collections import OrderedDict
+
+    from simdata.dataset import tasks
+
+    built = []
+    monkeypatch.setattr(tasks, "_WORLDS", OrderedDict())
+    monkeypatch.setattr(tasks, "load_world", lambda town: built.append(town.name) or town.name)
+    for copy in ("a", "b"):  # as a Ray task unpacks its town: the same files in a new folder
+        shutil.copytree(towns_dir / "town01", tmp_path / copy / "town01")
+        assert tasks._world(str(tmp_path / copy / "town01")) == "town01"
+    assert built == ["town01"]
+    for town in ("town02", "town03", "town01"):  # two are kept: town01 was let go for town03
+        tasks._world(str(towns_dir / town))
+    assert built == ["town01", "town02", "town03", "town01"]
+    (tmp_path / "a" / "town01" / "town.json").write_text("{}")  # other contents: built again
+    tasks._world(str(tmp_path / "a" / "town01"))
+    assert len(built) == 5
+
+
 @pytest.mark.slow
 def test_400_frames_are_the_same_bytes_from_run_to_run_and_with_two_workers(towns_dir, tmp_path):
     # the scale at which a pixel used to differ (the light order of pyrender's sets): 8 episodes

@@ -1,16 +1,18 @@
 """One episode as a task: what a worker process of `simdata generate`, or a Ray task, runs.
 
-A worker keeps the last two static worlds it built, dies with its parent, and reports each
-frame to the parent's progress bar.
+A worker keeps the last two static worlds it built (by the town's contents, so a Ray task's
+town, unpacked in a new scratch folder each time, is built once per worker), dies with its
+parent, and reports each frame to the parent's progress bar.
 """
 
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import os
 import signal
 import sys
-from functools import lru_cache
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +20,28 @@ from simdata.dataset.record import RecordConfig, record_episode
 from simdata.world.kinds import load_world
 
 
-@lru_cache(maxsize=2)
+_WORLDS: OrderedDict[str, tuple] = OrderedDict()  # town contents -> load_world's answer
+_KEEP_WORLDS = 2
+
+
+def town_fingerprint(town_dir: Path) -> str:
+    """The sha256 of a town folder's files (names and bytes): what its world is built from."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in town_dir.iterdir() if p.is_file()):
+        digest.update(path.name.encode() + b"\0")
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def _world(town_dir: str):
-    return load_world(Path(town_dir))
+    """load_world of `town_dir`, built once per process for each town's contents."""
+    key = town_fingerprint(Path(town_dir))
+    if key not in _WORLDS:
+        _WORLDS[key] = load_world(Path(town_dir))
+        while len(_WORLDS) > _KEEP_WORLDS:
+            _WORLDS.popitem(last=False)
+    _WORLDS.move_to_end(key)
+    return _WORLDS[key]
 
 
 # A test hook: the process that records frame N stops itself there (SIGSTOP), so that a test
