@@ -19,7 +19,6 @@ from typing import Any
 from simdata.dataset.record import RecordConfig, record_episode
 from simdata.world.kinds import load_world
 
-
 _WORLDS: OrderedDict[str, tuple] = OrderedDict()  # town contents -> load_world's answer
 _KEEP_WORLDS = 2
 
