@@ -186,11 +186,7 @@ def add_walls(
 ) -> None:
     """Vertical quads along a closed ring (N, 2) from z0 to z1; u runs along the ring."""
     ring = np.asarray(ring, np.float64)
-    first, last = ring[0], ring[-1]
-    # closed when the last point is the first (numpy's allclose, written out: it is slow)
-    if abs(first[0] - last[0]) <= 1e-8 + 1e-5 * abs(last[0]) and abs(first[1] - last[1]) <= 1e-8 + 1e-5 * abs(
-        last[1]
-    ):
+    if _closed(ring):
         ring = ring[:-1]
     if len(ring) < 2:
         return
@@ -218,6 +214,11 @@ def add_walls(
     quad = np.array([[0, 1, 2], [0, 2, 3]] if sign * (z1 - z0) >= 0 else [[2, 1, 0], [3, 2, 0]])
     faces = (quad[None, :, :] + 4 * np.arange(n)[:, None, None]).reshape(-1, 3)
     mesh.add(pos.reshape(-1, 3), faces, normals.reshape(-1, 3), uv.reshape(-1, 2), cell)
+
+
+def _closed(ring: np.ndarray) -> bool:
+    """np.allclose(ring[0], ring[-1]) with its tolerances, written out (allclose is slow)."""
+    return all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(ring[0], ring[-1]))
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
