@@ -137,22 +137,25 @@ def train_bench(
     repeats: int = 3,
     setups: tuple[tuple[int, str], ...] | None = None,
 ) -> dict:
-    """Training images/s (samples made, forward, SSIM-MSE, backward, Adam) per (workers, precision).
+    """Training images/s (samples made, forward, SSIM-MSE, backward, Adam) per (workers,
+    precision, threads making samples in this process: None for step_batches' default).
 
     Each repeat runs every setup once, in turn, so that their ratios come from one stretch
     of time on a noisy machine; the median of the repeats is reported. By default: fp32 without
-    and with a worker process, and bf16 where the CPU computes it natively (emulated, it runs
-    at a tenth of fp32's speed and only lengthens the benchmark).
+    and with a worker process, with samples made by one thread, and bf16 where the CPU
+    computes it natively (emulated, it runs at a tenth of fp32's speed and only lengthens the
+    benchmark).
     """
     if setups is None:
-        setups = ((0, "fp32"), (1, "fp32")) + (((0, "bf16"),) if cpu_has_bf16() else ())
+        setups = ((0, "fp32", None), (0, "fp32", 1), (1, "fp32", None))
+        setups += ((0, "bf16", None),) if cpu_has_bf16() else ()
     malloc = _malloc()  # before the first step, as the command line does
     device = torch.device("cpu")
     temporal = get_model(model).temporal
     warm = 3
     runs: dict[str, list[float]] = {}
     for _ in range(repeats):
-        for workers, precision in setups:
+        for workers, precision, threads in setups:
             # training after its first epoch: the first n items' frames are decoded already,
             # and the steps draw from those items only
             frames = RestorationFrames(data, "train", temporal=temporal, crop=crop, augment=True, cache=True)
@@ -167,14 +170,15 @@ def train_bench(
             dtype = autocast_dtype(precision, device)
             sampler = StepSampler(0, 0, warm + steps, max(1, n // batch_size), n, batch_size)
             started = None
-            for k, batch in enumerate(step_batches(frames, sampler, workers)):
+            for k, batch in enumerate(step_batches(frames, sampler, workers, threads)):
                 if k == warm:  # worker start-up and first allocations are not timed
                     started = time.perf_counter()
                 train_step(
                     net, to_device(batch, device), optimizer, scaler, get_loss("ssim-mse"), dtype, 1e-3
                 )
             seconds = time.perf_counter() - started
-            runs.setdefault(f"workers={workers} {precision}", []).append(steps * batch_size / seconds)
+            name = f"workers={workers} {precision}" + (f" {threads} thread" if threads else "")
+            runs.setdefault(name, []).append(steps * batch_size / seconds)
     result = {
         "model": model,
         "crop": f"{crop[0]}x{crop[1]}",
@@ -197,7 +201,7 @@ def format_train_report(result: dict) -> str:
         f"(median of {repeats} runs)"
     ]
     for k, v in result["images_per_s"].items():
-        lines.append(f"  {k:18s} {v:6.1f} images/s  x{result['speedup'][k]:.2f}  runs {result['runs'][k]}")
+        lines.append(f"  {k:25s} {v:6.1f} images/s  x{result['speedup'][k]:.2f}  runs {result['runs'][k]}")
     lines.append(json.dumps(result, sort_keys=True))
     return "\n".join(lines)
 

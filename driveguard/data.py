@@ -164,18 +164,25 @@ class _Frames(TorchDataset):
         raise NotImplementedError
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        return self.sample(index)
+
+    def sample(self, index: int, whole: bool = False) -> dict[str, torch.Tensor]:
+        """Sample `index` of this epoch; `whole`: of the frame's own size, zoomed in and turned
+        as a crop is (training's finish), whatever `crop` is. Each sample draws from its own
+        generator, so samples can be made in any order, by any thread, with the same bytes."""
         rng = np.random.default_rng([self.seed, self.epoch, index])
         frames = self._load(index)
-        if self.crop is not None:
+        crop = self.size if whole else self.crop
+        if crop is not None:
             if self.augment:
-                m = _geometry(rng, self.size, self.crop, self.aug)
+                m = _geometry(rng, self.size, crop, self.aug)
                 frames = [
-                    cv2.warpAffine(f, m, self.crop, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+                    cv2.warpAffine(f, m, crop, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
                     for f in frames
                 ]
             else:
-                x0, y0 = (self.size[0] - self.crop[0]) // 2, (self.size[1] - self.crop[1]) // 2
-                frames = [f[y0 : y0 + self.crop[1], x0 : x0 + self.crop[0]] for f in frames]
+                x0, y0 = (self.size[0] - crop[0]) // 2, (self.size[1] - crop[1]) // 2
+                frames = [f[y0 : y0 + crop[1], x0 : x0 + crop[0]] for f in frames]
         if self.augment:
             frames = _photometric(frames, rng, self.aug)
         level = self.level
@@ -356,5 +363,8 @@ class Joined(TorchDataset):
         return int(self.offsets[-1])
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        return self.sample(index)
+
+    def sample(self, index: int, whole: bool = False) -> dict[str, torch.Tensor]:
         k = int(np.searchsorted(self.offsets, index, side="right") - 1)
-        return self.parts[k][index - int(self.offsets[k])]
+        return self.parts[k].sample(index - int(self.offsets[k]), whole)

@@ -3,9 +3,10 @@
 Batches are drawn by step: step s of epoch e uses a permutation seeded by (seed, e), and
 every sample's augmentation and attack is seeded by (seed, e, index), so a run resumed from
 its checkpoint continues exactly as if it had never stopped. Samples are made ahead of the
-step in worker processes (`workers`), which changes when they are made, never what they
-are. The learning rate is a pure function of the step (warm-up, then a cosine to 1% of the
-peak; or the paper's constant 1e-4), so a resumed run needs no scheduler state.
+step in worker processes (`workers`), or by threads in this process while the step waits
+for them; that changes when they are made, never what they are. The learning rate is a
+pure function of the step (warm-up, then a cosine to 1% of the peak; or the paper's
+constant 1e-4), so a resumed run needs no scheduler state.
 
 A run may end with a finish (`finish_epochs`): steps of whole frames instead of crops, under
 a second cosine, with every BatchNorm normalising by its running statistics as it will at
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -115,11 +117,12 @@ class StepSampler(torch.utils.data.Sampler):
 class _ByEpoch(torch.utils.data.Dataset):
     """A dataset with set_epoch, indexed by (epoch, index, whole frame): each worker's copy
     keeps in step. A whole-frame sample is the frame's own size, zoomed in and turned as a
-    crop is."""
+    crop is. A batch's samples are made by `threads` threads at once (OpenCV and numpy let
+    go of the GIL in what costs), each from its own generator: the same bytes as one by one."""
 
-    def __init__(self, data) -> None:
-        self.data = data
-        self.parts = getattr(data, "parts", [data])
+    def __init__(self, data, threads: int = 1) -> None:
+        self.data, self.threads = data, threads
+        self._pool: ThreadPoolExecutor | None = None
 
     def __len__(self) -> int:
         return len(self.data)
@@ -128,30 +131,36 @@ class _ByEpoch(torch.utils.data.Dataset):
         epoch, index, whole = key
         if self.data.epoch != epoch:
             self.data.set_epoch(epoch)
-        if not whole:
-            return self.data[index]
-        crops = [part.crop for part in self.parts]
-        try:  # the data's own crop is back after the sample: it is the caller's object
-            for part in self.parts:
-                part.crop = part.size
-            return self.data[index]
-        finally:
-            for part, crop in zip(self.parts, crops):
-                part.crop = crop
+        return self.data.sample(index, whole)
+
+    def __getitems__(self, keys: list) -> list:
+        """The samples of one batch (DataLoader calls this when it is defined)."""
+        if self.threads < 2 or len(keys) < 2:
+            return [self[key] for key in keys]
+        for epoch in {key[0] for key in keys}:  # one epoch per batch: set before the threads start
+            if self.data.epoch != epoch:
+                self.data.set_epoch(epoch)
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="samples")
+        return list(self._pool.map(lambda key: self.data.sample(key[1], key[2]), keys))
+
+    def __getstate__(self) -> dict:  # a worker process gets the data, not the threads
+        return {**self.__dict__, "_pool": None}
 
 
 def _worker_init(_: int) -> None:
     cv2.setNumThreads(1)  # the training process has the cores; a worker makes samples on one
 
 
-def step_batches(data, sampler: StepSampler, workers: int):
-    """The training batches, made `workers` processes ahead (0: in this process), in step order.
+def step_batches(data, sampler: StepSampler, workers: int, threads: int | None = None):
+    """The training batches, made `workers` processes ahead (0: in this process, by `threads`
+    threads, by default as many as torch computes with, while the step waits), in step order.
 
     Workers are spawned, not forked: OpenCV's thread pool does not survive a fork (a forked
     worker hangs in its first OpenCV call once the parent has used one).
     """
     return torch.utils.data.DataLoader(
-        _ByEpoch(data),
+        _ByEpoch(data, threads=threads or (1 if workers else torch.get_num_threads())),
         batch_sampler=sampler,
         num_workers=workers,
         prefetch_factor=2 if workers else None,

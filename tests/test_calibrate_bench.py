@@ -47,8 +47,11 @@ def test_bench_train_times_every_setup_and_needs_data(data, capsys):
     assert "--train needs --data DIR" in capsys.readouterr().err
     from driveguard.bench import format_train_report, train_bench
 
-    result = train_bench(str(data), crop=(64, 32), batch_size=2, steps=2, repeats=1, setups=((0, "fp32"),))
+    result = train_bench(
+        str(data), crop=(64, 32), batch_size=2, steps=2, repeats=1, setups=((0, "fp32", None), (0, "fp32", 1))
+    )
     assert result["images_per_s"]["workers=0 fp32"] > 0 and result["speedup"]["workers=0 fp32"] == 1.0
+    assert result["images_per_s"]["workers=0 fp32 1 thread"] > 0  # samples made one by one, to compare
     # on glibc the benchmark trains as the command line does, with freed memory kept
     assert result["malloc"] == "keep" and "malloc: keep" in format_train_report(result).splitlines()[0]
     assert json.loads(json.dumps(result))["crop"] == "64x32"

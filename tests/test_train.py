@@ -64,15 +64,21 @@ def test_two_steps_then_resume_for_two_equals_four_steps(data, tmp_path):
     assert a["config"]["schedule"] == "cosine" and a["config"]["attacks"] == "paper"
 
 
-def test_batches_made_by_workers_are_the_batches_made_in_process(data):
+def test_batches_made_by_workers_or_threads_are_the_batches_made_one_by_one(data):
     frames = RestorationFrames(data, "train", temporal=True, crop=(64, 32), augment=True, seed=1)
-    sampler = StepSampler(1, 1, 5, 2, len(frames), 2)  # steps 1-4, crossing into epoch 2
-    inline = list(step_batches(frames, sampler, 0))
-    ahead = list(step_batches(frames, sampler, 2))
-    assert len(inline) == len(ahead) == 4
-    for x, y in zip(inline, ahead):
-        assert all(torch.equal(x[k], y[k]) for k in x)
-    assert not torch.equal(inline[0]["degraded"], inline[2]["degraded"])
+    # steps 1-5, crossing into epoch 2, the last of whole frames (the finish)
+    sampler = StepSampler(1, 1, 6, 2, len(frames), 2, finish_from=5)
+    one_by_one = list(step_batches(frames, sampler, 0, threads=1))
+    assert [tuple(b["clean"].shape[2:]) for b in one_by_one] == [(32, 64)] * 4 + [
+        (frames.size[1], frames.size[0])
+    ]
+    for made in (step_batches(frames, sampler, 0, threads=3), step_batches(frames, sampler, 2)):
+        made = list(made)
+        assert len(made) == 5
+        for x, y in zip(one_by_one, made):
+            assert all(torch.equal(x[k], y[k]) for k in x)
+    assert frames.crop == (64, 32)  # a whole-frame sample leaves the data's crop alone
+    assert not torch.equal(one_by_one[0]["degraded"], one_by_one[2]["degraded"])
 
 
 def test_the_finish_steps_are_whole_frames_of_their_own_batch_size_and_resume_exactly(data, tmp_path):
