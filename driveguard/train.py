@@ -137,9 +137,9 @@ class _ByEpoch(torch.utils.data.Dataset):
         """The samples of one batch (DataLoader calls this when it is defined)."""
         if self.threads < 2 or len(keys) < 2:
             return [self[key] for key in keys]
-        for epoch in {key[0] for key in keys}:  # one epoch per batch: set before the threads start
-            if self.data.epoch != epoch:
-                self.data.set_epoch(epoch)
+        (epoch,) = {key[0] for key in keys}  # a batch is of one epoch: set it before the threads start
+        if self.data.epoch != epoch:
+            self.data.set_epoch(epoch)
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="samples")
         return list(self._pool.map(lambda key: self.data.sample(key[1], key[2]), keys))
