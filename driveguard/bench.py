@@ -135,7 +135,7 @@ def train_bench(
     batch_size: int = 8,
     steps: int = 30,
     repeats: int = 3,
-    setups: tuple[tuple[int, str], ...] | None = None,
+    setups: tuple[tuple[int, str, int | None], ...] | None = None,
 ) -> dict:
     """Training images/s (samples made, forward, SSIM-MSE, backward, Adam) per (workers,
     precision, threads making samples in this process: None for step_batches' default).
