@@ -215,6 +215,11 @@ def build_parser() -> argparse.ArgumentParser:
                 metavar="W",
                 help="add W x the MSE of the chroma (each pixel less its grey) to the loss (0: none)",
             ),
+            "relative_chroma": dict(
+                type=float,
+                metavar="W",
+                help="add W x the MSE of 4x4 tiles' chroma over their grey (dark regions' colour; 0: none)",
+            ),
             "stem": dict(
                 type=positive_int,
                 metavar="N",

@@ -50,6 +50,9 @@ class TrainConfig:
     # weight of an MSE between the frames' chroma (each pixel less its grey) added to the loss
     # (driveguard.losses.chroma_mse); 0: none
     chroma: float = 0.0
+    # weight of an MSE between 4x4 tiles' chroma relative to their grey added to the loss
+    # (driveguard.losses.relative_chroma_mse: the colour of dark regions); 0: none
+    relative_chroma: float = 0.0
     # depthwise filters per RGB channel in the first layer (driveguard.models.STEM)
     stem: int = 8
     epochs: int = 24
@@ -114,7 +117,7 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if not 0.0 <= self.warmup < 1.0:
             raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
-        for name in ("block_mse", "chroma"):  # weights of terms added to the loss
+        for name in ("block_mse", "chroma", "relative_chroma"):  # weights of terms added to the loss
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (a weight; 0: none), got {getattr(self, name)!r}")
         low, high = self.saturation

@@ -55,13 +55,32 @@ def chroma_mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return F.mse_loss(x - x.mean(dim=1, keepdim=True), y - y.mean(dim=1, keepdim=True))
 
 
-def get_loss(name: str, block_weight: float = 0.0, chroma_weight: float = 0.0):
-    """The loss `name`, plus `block_weight` x block_mse and `chroma_weight` x chroma_mse where
-    they are positive."""
+# side of the tiles and the grey added under each tile's grey in relative_chroma_mse
+RELATIVE_BLOCK, RELATIVE_FLOOR = 4, 0.05
+
+
+def relative_chroma_mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """MSE between the relative chroma of (B, 3, H, W) images: each 4x4 tile's mean colour less
+    its grey, over that grey plus 0.05. A dim brown fence greyed by 3 of 255 is as large an
+    error here as a bright wall greyed by 15: chroma_mse sees the dark regions' colour hardly
+    at all, and there the restorer greys most."""
+
+    def relative(t: torch.Tensor) -> torch.Tensor:
+        tiles = block_means(t, RELATIVE_BLOCK)
+        grey = tiles.mean(dim=1, keepdim=True)
+        return (tiles - grey) / (grey + RELATIVE_FLOOR)
+
+    return F.mse_loss(relative(x), relative(y))
+
+
+def get_loss(name: str, block_weight: float = 0.0, chroma_weight: float = 0.0, relative_weight: float = 0.0):
+    """The loss `name`, plus `block_weight` x block_mse, `chroma_weight` x chroma_mse and
+    `relative_weight` x relative_chroma_mse where they are positive."""
     if name not in LOSSES:
         raise ValueError(f"unknown loss {name!r}; valid: {', '.join(LOSSES)}")
     base = LOSSES[name]
-    terms = [(w, term) for w, term in ((block_weight, block_mse), (chroma_weight, chroma_mse)) if w > 0]
+    weighted = {block_mse: block_weight, chroma_mse: chroma_weight, relative_chroma_mse: relative_weight}
+    terms = [(w, term) for term, w in weighted.items() if w > 0]
     if not terms:
         return base
 

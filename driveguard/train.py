@@ -182,6 +182,7 @@ def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
         "saturation": Augment.saturation,
         "hue": Augment.hue_deg,
         "chroma": 0.0,
+        "relative_chroma": 0.0,
         **ckpt["config"],
     }
     saved["crop"], saved["saturation"] = tuple(saved["crop"]), tuple(saved["saturation"])
@@ -292,7 +293,7 @@ class _Restorer:
     ) -> None:
         self.cfg, self.net, self.model, self.optimizer = cfg, net, model, optimizer
         self.scaler, self.amp_dtype, self.device = scaler, amp_dtype, device
-        self.loss_fn = get_loss(cfg.loss, cfg.block_mse, cfg.chroma)
+        self.loss_fn = get_loss(cfg.loss, cfg.block_mse, cfg.chroma, cfg.relative_chroma)
         self.val: ValidationFrames | None = None
         self.finish_from = finish_from
 
@@ -464,4 +465,6 @@ def load_restorer(run: Path, device: torch.device | str = "cpu"):
         loss += f" + {cfg.block_mse:g} block-MSE"
     if cfg.chroma > 0:
         loss += f" + {cfg.chroma:g} chroma-MSE"
+    if cfg.relative_chroma > 0:
+        loss += f" + {cfg.relative_chroma:g} relative-chroma-MSE"
     return f"{ckpt['model_name'].upper()}({loss})", model.eval(), cfg.attacks

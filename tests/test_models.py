@@ -8,7 +8,15 @@ import pytest
 import torch
 
 from driveguard.config import TrainConfig
-from driveguard.losses import SSIM_WEIGHT, block_mse, chroma_mse, get_loss, ssim, ssim_mse_loss
+from driveguard.losses import (
+    SSIM_WEIGHT,
+    block_mse,
+    chroma_mse,
+    get_loss,
+    relative_chroma_mse,
+    ssim,
+    ssim_mse_loss,
+)
 from driveguard.models import MODELS, STEM, InferenceGraph, count_parameters, get_model, multiply_adds
 
 
@@ -108,6 +116,29 @@ def test_chroma_mse_sees_a_greyed_colour_and_not_a_change_of_brightness():
     assert float(chroma_mse(greyed, clean)) == pytest.approx(expected, rel=1e-5)
     added = get_loss("ssim-mse", 0.0, 3.0)(greyed, clean) - ssim_mse_loss(greyed, clean)
     assert float(added) == pytest.approx(3.0 * expected, rel=1e-4)
+
+
+def test_relative_chroma_mse_weighs_a_dark_region_s_colour_as_a_bright_one_s():
+    def flat(rgb):  # one colour over a 16x24 frame
+        return torch.tensor(rgb).view(1, 3, 1, 1).expand(1, 3, 16, 24).contiguous()
+
+    def half_greyed(image):
+        grey = image.mean(dim=1, keepdim=True)
+        return grey + 0.5 * (image - grey)
+
+    dark, bright = flat([0.14, 0.10, 0.06]), flat([0.70, 0.50, 0.30])  # one hue, a fifth of the light
+    # the absolute chroma error of the dark region is 25 times smaller, the relative one nearly equal
+    assert float(chroma_mse(half_greyed(bright), bright)) == pytest.approx(
+        25 * float(chroma_mse(half_greyed(dark), dark)), rel=1e-4
+    )
+    rel_dark = float(relative_chroma_mse(half_greyed(dark), dark))
+    rel_bright = float(relative_chroma_mse(half_greyed(bright), bright))
+    assert 0.5 * rel_bright < rel_dark < rel_bright
+    # brightness alone is no error; added to the loss with its weight
+    assert float(relative_chroma_mse(flat([0.3, 0.3, 0.3]), flat([0.6, 0.6, 0.6]))) == 0.0
+    greyed = half_greyed(dark)
+    added = get_loss("ssim-mse", 0.0, 0.0, 2.0)(greyed, dark) - ssim_mse_loss(greyed, dark)
+    assert float(added) == pytest.approx(2.0 * rel_dark, rel=1e-4)
 
 
 @pytest.mark.parametrize("name, message", [("vit", "unknown model 'vit'"), ("l1", "unknown loss 'l1'")])

@@ -170,12 +170,13 @@ def test_a_run_with_the_block_or_chroma_term_saves_it_and_is_named_by_it(data, t
     assert load_restorer(tmp_path / "run")[0] == "STAE(SSIM-MSE + 4 block-MSE)"
     train(_cfg(data, tmp_path / "plain", max_steps=1), progress=False)
     assert load_restorer(tmp_path / "plain")[0] == "STAE(SSIM-MSE)"
-    train(_cfg(data, tmp_path / "chroma", max_steps=1, chroma=2.0), progress=False)
+    train(_cfg(data, tmp_path / "chroma", max_steps=1, chroma=2.0, relative_chroma=1.5), progress=False)
     ckpt = checkpoint.load(tmp_path / "chroma" / LAST)
-    assert config_from_checkpoint(ckpt).chroma == 2.0
-    assert load_restorer(tmp_path / "chroma")[0] == "STAE(SSIM-MSE + 2 chroma-MSE)"
-    legacy = {"config": {k: v for k, v in ckpt["config"].items() if k != "chroma"}}
+    assert (config_from_checkpoint(ckpt).chroma, config_from_checkpoint(ckpt).relative_chroma) == (2.0, 1.5)
+    assert load_restorer(tmp_path / "chroma")[0] == "STAE(SSIM-MSE + 2 chroma-MSE + 1.5 relative-chroma-MSE)"
+    legacy = {"config": {k: v for k, v in ckpt["config"].items() if k not in ("chroma", "relative_chroma")}}
     assert config_from_checkpoint(legacy).chroma == 0.0  # runs from before --chroma
+    assert config_from_checkpoint(legacy).relative_chroma == 0.0
 
 
 def test_validation_frames_are_the_seeded_samples_made_once_and_only_the_model_changes(data):
@@ -293,6 +294,7 @@ def test_bad_input_is_named(synthetic_dataset, data, tmp_path, capsys):
         (["--data", str(data), "--hue", "200"], "hue must be a turn in degrees in [0, 180], got 200.0"),
         (["--data", str(data), "--block-mse", "-1"], "block_mse must be >= 0 (a weight; 0: none), got -1.0"),
         (["--data", str(data), "--chroma", "-1"], "chroma must be >= 0 (a weight; 0: none), got -1.0"),
+        (["--data", str(data), "--relative-chroma", "-2"], "relative_chroma must be >= 0 (a weight"),
         (["--data", str(data), "--finish-batch-size", "16"], "finish_batch_size (16) must be at most"),
         (["--data", str(data), "--finish-lr", "0"], "finish_lr must be positive, got 0.0"),
     ]
