@@ -101,12 +101,12 @@ bench: setup
 	$(BIN)/simdata bench --env town --size 256x128 --frames 100
 	$(BIN)/simdata bench --env highway3d --size 256x128 --frames 30
 
-# STAE with SSIM-MSE and a chroma term (--chroma 8; 2 until 2026-12-24), 22 epochs of crops
-# and a 4-epoch whole-frame finish (docs/results.md) on the dataset `make dataset` wrote;
-# reruns continue the run.
+# STAE with SSIM-MSE, a chroma term and a relative-chroma term (the colour of dark regions),
+# 20 epochs of crops and a 6-epoch whole-frame finish (docs/results.md) on the dataset
+# `make dataset` wrote; reruns continue the run.
 train: setup
-	$(BIN)/driveguard train --data $(DATA) --model stae --loss ssim-mse --chroma 8 --epochs 22 --finish-epochs 4 \
-	  --out $(RUN) $(TRAIN_ARGS) \
+	$(BIN)/driveguard train --data $(DATA) --model stae --loss ssim-mse --chroma 8 --relative-chroma 1 \
+	  --epochs 20 --finish-epochs 6 --out $(RUN) $(TRAIN_ARGS) \
 	  $(if $(wildcard $(RUN)/last.pt),--resume,)
 
 # The segmentation model is trained first (a finished run is kept, a cut-short one continued),

@@ -462,7 +462,7 @@ def findings(report: dict[str, Any]) -> str:
     else:
         lines.append(f"2. Loss functions: not measured ({', '.join(missing(*names))} not evaluated).")
     # 3. STAE is best on every metric: the paper's STAE(SSIM-MSE), else one trained with terms
-    # added to that loss (make train's, "STAE(SSIM-MSE + 8 chroma-MSE)")
+    # added to that loss (make train's, "STAE(SSIM-MSE + 8 chroma-MSE + 1 relative-chroma-MSE)")
     candidates = [m for m in mean if m.startswith("STAE(SSIM-MSE") and not m.endswith(VARIANTS)]
     stae = min(candidates, key=len, default=None)  # the plain one has the shortest name
     if stae is not None:
