@@ -117,7 +117,7 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if not 0.0 <= self.warmup < 1.0:
             raise ValueError(f"warmup must be a share of the steps in [0, 1), got {self.warmup}")
-        for name in ("block_mse", "chroma", "relative_chroma"):  # weights of terms added to the loss
+        for name in ("block_mse", "chroma", "relative_chroma"):  # weights of driveguard.losses.TERMS
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (a weight; 0: none), got {getattr(self, name)!r}")
         low, high = self.saturation

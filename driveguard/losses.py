@@ -73,14 +73,23 @@ def relative_chroma_mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return F.mse_loss(relative(x), relative(y))
 
 
+# the terms a run may add to its loss, in get_loss's order: the TrainConfig field holding the
+# weight, the term, and its name in a restorer's row ("STAE(SSIM-MSE + 8 chroma-MSE)")
+TERMS = (
+    ("block_mse", block_mse, "block-MSE"),
+    ("chroma", chroma_mse, "chroma-MSE"),
+    ("relative_chroma", relative_chroma_mse, "relative-chroma-MSE"),
+)
+
+
 def get_loss(name: str, block_weight: float = 0.0, chroma_weight: float = 0.0, relative_weight: float = 0.0):
     """The loss `name`, plus `block_weight` x block_mse, `chroma_weight` x chroma_mse and
     `relative_weight` x relative_chroma_mse where they are positive."""
     if name not in LOSSES:
         raise ValueError(f"unknown loss {name!r}; valid: {', '.join(LOSSES)}")
     base = LOSSES[name]
-    weighted = {block_mse: block_weight, chroma_mse: chroma_weight, relative_chroma_mse: relative_weight}
-    terms = [(w, term) for term, w in weighted.items() if w > 0]
+    weights = (block_weight, chroma_weight, relative_weight)
+    terms = [(w, term) for w, (_, term, _) in zip(weights, TERMS) if w > 0]
     if not terms:
         return base
 

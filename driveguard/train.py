@@ -42,7 +42,7 @@ from driveguard.loop import (
     pick_device,
     resumed_config,
 )
-from driveguard.losses import SSIM_WEIGHT, get_loss, psnr, ssim
+from driveguard.losses import SSIM_WEIGHT, TERMS, get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
 
 
@@ -293,7 +293,7 @@ class _Restorer:
     ) -> None:
         self.cfg, self.net, self.model, self.optimizer = cfg, net, model, optimizer
         self.scaler, self.amp_dtype, self.device = scaler, amp_dtype, device
-        self.loss_fn = get_loss(cfg.loss, cfg.block_mse, cfg.chroma, cfg.relative_chroma)
+        self.loss_fn = get_loss(cfg.loss, *(getattr(cfg, field) for field, _, _ in TERMS))
         self.val: ValidationFrames | None = None
         self.finish_from = finish_from
 
@@ -461,10 +461,7 @@ def load_restorer(run: Path, device: torch.device | str = "cpu"):
     model.load_state_dict(ckpt["model"])
     cfg = config_from_checkpoint(ckpt)
     loss = LOSS_NAMES.get(cfg.loss, cfg.loss)
-    if cfg.block_mse > 0:
-        loss += f" + {cfg.block_mse:g} block-MSE"
-    if cfg.chroma > 0:
-        loss += f" + {cfg.chroma:g} chroma-MSE"
-    if cfg.relative_chroma > 0:
-        loss += f" + {cfg.relative_chroma:g} relative-chroma-MSE"
+    for field, _, label in TERMS:
+        if getattr(cfg, field) > 0:
+            loss += f" + {getattr(cfg, field):g} {label}"
     return f"{ckpt['model_name'].upper()}({loss})", model.eval(), cfg.attacks
