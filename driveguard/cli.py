@@ -235,6 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
             "warmup": WARMUP,
             "attacks": dict(help="attack profile"),
             "clean": dict(type=float, metavar="SHARE", help="share of training samples left clean (level 0)"),
+            "clean_weight": dict(
+                type=float, metavar="W", help="a clean sample's loss counts W attacked samples' (1: alike)"
+            ),
             "saturation": dict(
                 type=float_range,
                 metavar="LO,HI",

@@ -77,6 +77,9 @@ class TrainConfig:
     attacks: str = DEFAULT_PROFILE
     # share of training samples left clean (level 0); the others are attacked at levels 1-4
     clean: float = RESTORER_CLEAN_SHARE
+    # a clean sample's loss counts this many attacked samples' (1: alike); an attacked
+    # sample's loss is several times a clean one's, more so the harsher the attacks
+    clean_weight: float = 1.0
     # each training sample's saturation is scaled by a factor drawn from this range; up to
     # x2.0 since 2026-12-23 (x1.6 from 2026-12-22, x1.2 before): the test town is twice as
     # colourful as the val town, and the restorer trained on duller towns greyed it; each
@@ -127,6 +130,11 @@ class TrainConfig:
             raise ValueError(f"hue must be a turn in degrees in [0, 180], got {self.hue!r}")
         if not 0.0 <= self.clean < 1.0:
             raise ValueError(f"clean must be in [0, 1) (a share of the training samples), got {self.clean!r}")
+        if not self.clean_weight > 0.0:
+            raise ValueError(
+                f"clean_weight must be > 0 (1: a clean sample's loss counts as an attacked one's), "
+                f"got {self.clean_weight!r}"
+            )
 
 
 @dataclass(frozen=True)

@@ -99,6 +99,20 @@ def get_loss(name: str, block_weight: float = 0.0, chroma_weight: float = 0.0, r
     return loss
 
 
+def clean_weighted(
+    loss_fn, x: torch.Tensor, y: torch.Tensor, clean: torch.Tensor, weight: float
+) -> torch.Tensor:
+    """`loss_fn` over a batch in which each clean sample (`clean`, a (B,) bool mask) counts
+    `weight` attacked ones: the weighted mean of its value on the clean and on the attacked
+    samples. With weight 1, or a batch all of one kind, it is `loss_fn` on the whole batch."""
+    n_clean = int(clean.sum())
+    if weight == 1.0 or n_clean in (0, len(clean)):
+        return loss_fn(x, y)
+    n_attacked = len(clean) - n_clean
+    on_clean, on_attacked = loss_fn(x[clean], y[clean]), loss_fn(x[~clean], y[~clean])
+    return (weight * n_clean * on_clean + n_attacked * on_attacked) / (weight * n_clean + n_attacked)
+
+
 def psnr(mse: float) -> float:
     """PSNR [dB] of images in [0, 1] from their MSE."""
     return float("inf") if mse <= 0 else 10.0 * math.log10(DATA_RANGE**2 / mse)

@@ -42,7 +42,7 @@ from driveguard.loop import (
     pick_device,
     resumed_config,
 )
-from driveguard.losses import SSIM_WEIGHT, TERMS, get_loss, psnr, ssim
+from driveguard.losses import SSIM_WEIGHT, TERMS, clean_weighted, get_loss, psnr, ssim
 from driveguard.models import MODELS, count_parameters, get_model
 
 
@@ -183,6 +183,7 @@ def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
         "hue": Augment.hue_deg,
         "chroma": 0.0,
         "relative_chroma": 0.0,
+        "clean_weight": 1.0,
         **ckpt["config"],
     }
     saved["crop"], saved["saturation"] = tuple(saved["crop"]), tuple(saved["saturation"])
@@ -195,13 +196,25 @@ def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str,
     return {k: v.to(device, memory_format=memory) if v.ndim == 4 else v.to(device) for k, v in batch.items()}
 
 
-def train_step(net, batch, optimizer, scaler, loss_fn, amp_dtype: torch.dtype | None, lr: float):
-    """One optimisation step on a batch already on the device; returns the loss."""
+def train_step(
+    net,
+    batch,
+    optimizer,
+    scaler,
+    loss_fn,
+    amp_dtype: torch.dtype | None,
+    lr: float,
+    clean_weight: float = 1.0,
+):
+    """One optimisation step on a batch already on the device, a clean sample's loss counting
+    `clean_weight` attacked ones' (driveguard.losses.clean_weighted); returns the loss."""
     for group in optimizer.param_groups:
         group["lr"] = lr
     with torch.autocast(batch["clean"].device.type, dtype=amp_dtype, enabled=amp_dtype is not None):
         restored = net(batch["degraded"], batch.get("previous"))
-    loss = loss_fn(restored.float(), batch["clean"].float())
+    loss = clean_weighted(
+        loss_fn, restored.float(), batch["clean"].float(), batch["level"] == 0, clean_weight
+    )
     optimizer.zero_grad(set_to_none=True)
     scaler.scale(loss).backward()
     scaler.step(optimizer)
@@ -303,7 +316,16 @@ class _Restorer:
         # whole frames, both clean or both attacked, is too few to normalise by (val PSNR at
         # level 0 fell from 34.1 to 27.6-31.5 dB when it did, docs/results.md)
         norms_from_batches(self.model, step < self.finish_from)
-        loss = train_step(self.net, batch, self.optimizer, self.scaler, self.loss_fn, self.amp_dtype, lr)
+        loss = train_step(
+            self.net,
+            batch,
+            self.optimizer,
+            self.scaler,
+            self.loss_fn,
+            self.amp_dtype,
+            lr,
+            self.cfg.clean_weight,
+        )
         return loss, len(batch["clean"])
 
     def evaluate(self, step: int, epoch: int) -> tuple[float, dict[str, Any], dict[str, Any]]:

@@ -12,6 +12,7 @@ from driveguard.losses import (
     SSIM_WEIGHT,
     block_mse,
     chroma_mse,
+    clean_weighted,
     get_loss,
     relative_chroma_mse,
     ssim,
@@ -116,6 +117,29 @@ def test_chroma_mse_sees_a_greyed_colour_and_not_a_change_of_brightness():
     assert float(chroma_mse(greyed, clean)) == pytest.approx(expected, rel=1e-5)
     added = get_loss("ssim-mse", 0.0, 3.0)(greyed, clean) - ssim_mse_loss(greyed, clean)
     assert float(added) == pytest.approx(3.0 * expected, rel=1e-4)
+
+
+def test_clean_weighted_counts_a_clean_sample_as_weight_attacked_ones():
+    gen = torch.Generator().manual_seed(0)
+    y = torch.rand(4, 3, 16, 24, generator=gen)
+    clean = torch.tensor([True, False, False, True])
+    noise = torch.tensor([0.02, 0.3, 0.3, 0.02]).view(4, 1, 1, 1)  # the clean ones restored better
+    x = (y + noise * torch.randn(4, 3, 16, 24, generator=gen)).clamp(0, 1)
+    per_sample = [float(ssim_mse_loss(x[i : i + 1], y[i : i + 1])) for i in range(4)]
+    weights = [3.0 if c else 1.0 for c in clean]
+    expected = sum(w * v for w, v in zip(weights, per_sample)) / sum(weights)
+    got = clean_weighted(ssim_mse_loss, x, y, clean, 3.0)
+    assert float(got) == pytest.approx(expected, rel=1e-5)
+    assert float(got) != pytest.approx(float(ssim_mse_loss(x, y)), rel=1e-3)
+    # weight 1, or a batch all clean or all attacked, is the loss of the whole batch
+    for mask, weight in (
+        (clean, 1.0),
+        (torch.ones(4, dtype=torch.bool), 3.0),
+        (torch.zeros(4, dtype=torch.bool), 3.0),
+    ):
+        assert torch.equal(clean_weighted(ssim_mse_loss, x, y, mask, weight), ssim_mse_loss(x, y))
+    with pytest.raises(ValueError, match="clean_weight must be > 0"):
+        TrainConfig(data="d", out="o", clean_weight=0.0)
 
 
 def test_relative_chroma_mse_weighs_a_dark_region_s_colour_as_a_bright_one_s():
