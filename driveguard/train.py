@@ -486,4 +486,6 @@ def load_restorer(run: Path, device: torch.device | str = "cpu"):
     for field, _, label in TERMS:
         if getattr(cfg, field) > 0:
             loss += f" + {getattr(cfg, field):g} {label}"
+    if cfg.clean_weight != 1.0:
+        loss += f", clean x{cfg.clean_weight:g}"
     return f"{ckpt['model_name'].upper()}({loss})", model.eval(), cfg.attacks

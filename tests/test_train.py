@@ -164,6 +164,18 @@ def test_a_run_keeps_its_first_layer_and_one_saved_before_stem_loads_with_three_
     assert config_from_checkpoint(legacy).stem == 1
 
 
+def test_a_run_with_a_clean_weight_saves_it_trains_by_it_and_is_named_by_it(data, tmp_path):
+    train(_cfg(data, tmp_path / "run", max_steps=4, clean_weight=3.0), progress=False)
+    train(_cfg(data, tmp_path / "alike", max_steps=4), progress=False)
+    ckpt = checkpoint.load(tmp_path / "run" / LAST)
+    alike = checkpoint.load(tmp_path / "alike" / LAST)["model"]
+    assert any(not torch.equal(value, alike[key]) for key, value in ckpt["model"].items())
+    assert config_from_checkpoint(ckpt).clean_weight == 3.0
+    assert load_restorer(tmp_path / "run")[0] == "STAE(SSIM-MSE, clean x3)"
+    legacy = {"config": {k: v for k, v in ckpt["config"].items() if k != "clean_weight"}}
+    assert config_from_checkpoint(legacy).clean_weight == 1.0  # runs from before --clean-weight
+
+
 def test_a_run_with_the_block_or_chroma_term_saves_it_and_is_named_by_it(data, tmp_path):
     train(_cfg(data, tmp_path / "run", max_steps=1, block_mse=4.0), progress=False)
     assert config_from_checkpoint(checkpoint.load(tmp_path / "run" / LAST)).block_mse == 4.0
