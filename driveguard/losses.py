@@ -105,8 +105,10 @@ def clean_weighted(
     """`loss_fn` over a batch in which each clean sample (`clean`, a (B,) bool mask) counts
     `weight` attacked ones: the weighted mean of its value on the clean and on the attacked
     samples. With weight 1, or a batch all of one kind, it is `loss_fn` on the whole batch."""
+    if weight == 1.0:  # before counting, which waits for a GPU
+        return loss_fn(x, y)
     n_clean = int(clean.sum())
-    if weight == 1.0 or n_clean in (0, len(clean)):
+    if n_clean in (0, len(clean)):
         return loss_fn(x, y)
     n_attacked = len(clean) - n_clean
     on_clean, on_attacked = loss_fn(x[clean], y[clean]), loss_fn(x[~clean], y[~clean])
