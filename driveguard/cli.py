@@ -14,6 +14,7 @@ from simdata import __version__
 from simdata.flags import (
     config_flags,
     config_from_args,
+    named_flags,
     non_negative_int,
     positive_int,
     size_arg,
@@ -55,7 +56,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from driveguard.train import TrainConfig, train
 
     cfg = config_from_args(TrainConfig, args)
-    metrics = train(cfg, resume=args.resume, progress=not args.quiet)
+    metrics = train(cfg, resume=args.resume, progress=not args.quiet, named=named_flags(args))
     if "1" not in metrics:
         return 0  # a non-zero torchrun rank: rank 0 validates and reports
     summary = {"images_per_s": round(metrics["images_per_s"], 1)}
@@ -70,7 +71,7 @@ def _cmd_train_seg(args: argparse.Namespace) -> int:
     from driveguard.segment import SegConfig, train_seg
 
     cfg = config_from_args(SegConfig, args)
-    metrics = train_seg(cfg, resume=args.resume, progress=not args.quiet)
+    metrics = train_seg(cfg, resume=args.resume, progress=not args.quiet, named=named_flags(args))
     print(
         json.dumps(
             {

@@ -16,7 +16,7 @@ from __future__ import annotations
 import csv
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -101,11 +101,19 @@ def open_run(out: Path, resume: bool, device: torch.device | str, what: str = "r
     return None
 
 
-def resumed_config(saved, given, may_change: tuple[str, ...]):
+# how long a run trains and how its finish runs: kept from the run on a command-line resume
+# that does not name them (`--resume` alone ends a run as it was planned)
+PLANNED = ("epochs", "max_steps", "finish_epochs", "finish_batch_size", "finish_lr", "finish_norms")
+
+
+def resumed_config(saved, given, may_change: tuple[str, ...], named: Collection[str] | None = None):
     """The config a resumed run goes on with: `saved`, the run's own (from its checkpoint),
     but for the fields named in `may_change` (how long, where, its finish), taken from
-    `given`, the command line's."""
-    return replace(saved, **{name: getattr(given, name) for name in may_change})
+    `given`, the command line's. With `named`, the flags the command line gave, a PLANNED
+    field it did not give stays the run's own, so that `--resume --epochs 16` lengthens a run
+    and `--resume` alone does not shorten or lengthen it to the default."""
+    take = [n for n in may_change if named is None or n not in PLANNED or n in named]
+    return replace(saved, **{name: getattr(given, name) for name in take})
 
 
 class Trainer(Protocol):

@@ -6,7 +6,7 @@ own: a depthwise-separable backbone to 1/8 resolution with dilated convolutions 
 channels there, SegConfig.channels), an atrous spatial pyramid pooling head (rates 2, 4, 6
 and image pooling), DeepLabv3+'s decoder that joins the 1/4-resolution features, and
 bilinear upsampling. It is trained on clean train-town frames only, with no downloaded
-weights: 12 epochs of crops under a warm-up + cosine schedule, then 4 epochs of whole frames
+weights: 16 epochs of crops under a warm-up + cosine schedule, then 4 epochs of whole frames
 under a second, lower cosine (at test time the model sees whole frames: its image pooling
 and its context are then those it trained on),
 cross-entropy weighted by (class pixel share)^-0.5 so that rare classes count,
@@ -24,6 +24,7 @@ back out (class_prior): weighted training over-predicts the rare classes.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Collection
 from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
@@ -323,7 +324,8 @@ class _Segmenter:
 
 
 # what `driveguard train-seg --resume` takes from the command line: how long, where and the
-# finish; the rest is the run's own
+# finish (how long and the finish only where it names them: loop.PLANNED); the rest is the
+# run's own
 RESUME_MAY_CHANGE = (
     "epochs",
     "max_steps",
@@ -346,13 +348,16 @@ def seg_config_from_checkpoint(ckpt: dict[str, Any]) -> SegConfig:
     return SegConfig(**{f.name: saved[f.name] for f in fields(SegConfig) if f.name in saved})
 
 
-def train_seg(cfg: SegConfig, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
-    """Train the segmentation model on clean train frames; returns the last val metrics."""
+def train_seg(
+    cfg: SegConfig, *, resume: bool = False, progress: bool = True, named: Collection[str] | None = None
+) -> dict[str, Any]:
+    """Train the segmentation model on clean train frames; returns the last val metrics.
+    `named`: the flags the command line gave, for a resumed run (loop.resumed_config)."""
     out, device = Path(cfg.out), pick_device(cfg.device)
     ckpt = open_run(out, resume, device)
     if ckpt is not None:
         _check_segnet(ckpt, out / LAST, f"delete {out} to train a new one there, or choose another --out")
-        cfg = resumed_config(seg_config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE)
+        cfg = resumed_config(seg_config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE, named)
     torch.manual_seed(cfg.seed)
     data = SegFrames(
         cfg.data,

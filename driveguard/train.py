@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Collection
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
@@ -354,7 +355,8 @@ class _Restorer:
 
 
 # what `driveguard train --resume` takes from the command line: how long, where, how fast,
-# and the finish (a finished run given one goes on with it); the rest is the run's own
+# and the finish (a finished run given one goes on with it; how long and the finish only where
+# it names them: loop.PLANNED); the rest is the run's own
 RESUME_MAY_CHANGE = (
     "epochs",
     "max_steps",
@@ -369,11 +371,14 @@ RESUME_MAY_CHANGE = (
 )
 
 
-def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+def train(
+    cfg: TrainConfig, *, resume: bool = False, progress: bool = True, named: Collection[str] | None = None
+) -> dict[str, Any]:
     """Train (or continue) the run in cfg.out; returns the last validation metrics.
 
     Under `torchrun --nproc_per_node N` each rank trains on its own shard of every batch
     (DistributedDataParallel averages the gradients); rank 0 validates, logs and saves.
+    `named`: the flags the command line gave, for a resumed run (loop.resumed_config).
     """
     out = Path(cfg.out)
     device = pick_device(cfg.device)
@@ -388,7 +393,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> d
                 f"{out / LAST} holds a {ckpt['model_name']} model, but this run asks for {cfg.model}; "
                 f"use --model {ckpt['model_name']}, or another --out"
             )
-        cfg = resumed_config(config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE)
+        cfg = resumed_config(config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE, named)
     model = get_model(cfg.model, **(model_args(ckpt) if ckpt else {"stem": cfg.stem})).to(device)
     if device.type == "cpu":
         model = model.to(memory_format=torch.channels_last)

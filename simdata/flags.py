@@ -84,12 +84,29 @@ def field_default(config_class: type, name: str) -> Any:
     raise AttributeError(f"{config_class.__name__} has no field {name!r}")
 
 
+class _Store(argparse.Action):
+    """argparse's "store", also noting in the namespace that the flag was given (named_flags)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        setattr(namespace, NAMED, {*getattr(namespace, NAMED, ()), self.dest})
+
+
+NAMED = "named_flags"
+
+
+def named_flags(args: argparse.Namespace) -> frozenset[str]:
+    """The fields whose config_flags flags the command line gave (not left at their default)."""
+    return frozenset(getattr(args, NAMED, ()))
+
+
 def config_flags(
     parser: argparse.ArgumentParser, config_class: type, flags: dict[str, dict[str, Any]]
 ) -> None:
     """One `--name` flag (underscores as dashes) per field of `config_class` named in `flags`,
     whose values are argparse's other keywords (help, type, metavar, choices). The default is
-    the field's own; a field without one makes a required flag."""
+    the field's own; a field without one makes a required flag. Which flags were given is
+    kept (named_flags)."""
     fields = {f.name: f for f in dataclasses.fields(config_class)}
     for name, options in flags.items():
         if name not in fields:
@@ -100,6 +117,7 @@ def config_flags(
             options.setdefault("required", True)
         else:
             options["default"] = field_default(config_class, name)
+        options.setdefault("action", _Store)
         parser.add_argument("--" + name.replace("_", "-"), **options)
 
 

@@ -240,6 +240,21 @@ def test_a_resumed_run_keeps_its_own_settings_but_how_long_where_and_its_finish(
     assert (saved["lr"], saved["quality"], saved["zoom"], saved["val_frames"]) == (1e-3, 0.0, 1.0, 1)
 
 
+def test_train_seg_resume_keeps_the_runs_length_unless_the_command_line_names_one(data, tmp_path, capsys):
+    run = tmp_path / "seg"
+    args = ["train-seg", "--data", str(data), "--out", str(run), "--crop", "64x32", "--batch-size", "2",
+            "--channels", "16", "--val-frames", "1", "--device", "cpu", "-q"]  # fmt: skip
+    assert main([*args, "--max-steps", "1", "--finish-lr", "2e-4"]) == 0
+    # `--resume` alone: the run is finished as planned (1 step), not taken to the default length
+    assert main([*args, "--resume"]) == 0
+    ckpt = checkpoint.load(run / "last.pt")
+    assert ckpt["step"] == 1 and ckpt["config"]["max_steps"] == 1 and ckpt["config"]["finish_lr"] == 2e-4
+    # naming a length lengthens it; what the command line does not name stays the run's own
+    assert main([*args, "--resume", "--max-steps", "2"]) == 0
+    ckpt = checkpoint.load(run / "last.pt")
+    assert ckpt["step"] == 2 and ckpt["config"]["max_steps"] == 2 and ckpt["config"]["finish_lr"] == 2e-4
+
+
 def test_a_zoom_under_1_is_refused(tmp_path):
     with pytest.raises(ValueError, match="zoom is the largest scale factor, at least 1"):
         SegConfig(data=str(tmp_path), out=str(tmp_path / "s"), zoom=0.5)
