@@ -102,11 +102,11 @@ bench: setup
 	$(BIN)/simdata bench --env highway3d --size 256x128 --frames 30
 
 # STAE with SSIM-MSE, a chroma term and a relative-chroma term (the colour of dark regions),
-# 20 epochs of crops and a 6-epoch whole-frame finish (docs/results.md) on the dataset
-# `make dataset` wrote; reruns continue the run.
+# a clean sample's loss counted twice, 20 epochs of crops and a 6-epoch whole-frame finish
+# (docs/results.md) on the dataset `make dataset` wrote; reruns continue the run.
 train: setup
 	$(BIN)/driveguard train --data $(DATA) --model stae --loss ssim-mse --chroma 8 --relative-chroma 1 \
-	  --epochs 20 --finish-epochs 6 --out $(RUN) $(TRAIN_ARGS) \
+	  --clean-weight 2 --epochs 20 --finish-epochs 6 --out $(RUN) $(TRAIN_ARGS) \
 	  $(if $(wildcard $(RUN)/last.pt),--resume,)
 
 # The segmentation model is trained first (a finished run is kept, a cut-short one continued),
