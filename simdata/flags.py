@@ -84,15 +84,15 @@ def field_default(config_class: type, name: str) -> Any:
     raise AttributeError(f"{config_class.__name__} has no field {name!r}")
 
 
+NAMED = "named_flags"  # the namespace attribute of the config flags given
+
+
 class _Store(argparse.Action):
     """argparse's "store", also noting in the namespace that the flag was given (named_flags)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
         setattr(namespace, self.dest, values)
         setattr(namespace, NAMED, {*getattr(namespace, NAMED, ()), self.dest})
-
-
-NAMED = "named_flags"
 
 
 def named_flags(args: argparse.Namespace) -> frozenset[str]:

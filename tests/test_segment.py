@@ -240,7 +240,7 @@ def test_a_resumed_run_keeps_its_own_settings_but_how_long_where_and_its_finish(
     assert (saved["lr"], saved["quality"], saved["zoom"], saved["val_frames"]) == (1e-3, 0.0, 1.0, 1)
 
 
-def test_train_seg_resume_keeps_the_runs_length_unless_the_command_line_names_one(data, tmp_path, capsys):
+def test_train_seg_resume_keeps_the_runs_length_unless_the_command_line_names_one(data, tmp_path):
     run = tmp_path / "seg"
     args = ["train-seg", "--data", str(data), "--out", str(run), "--crop", "64x32", "--batch-size", "2",
             "--channels", "16", "--val-frames", "1", "--device", "cpu", "-q"]  # fmt: skip
