@@ -24,6 +24,9 @@ TRAIN_ARGS ?=
 SEG_ARGS ?=
 # epochs of each of make paper's six restorers (make train: driveguard train's default)
 PAPER_EPOCHS ?= 10
+# the classic filters of make paper's evaluations: the paper's Table 2 has these two
+# (make eval compares all four: PAPER_FILTERS="median bilateral nlm nlm-multi" does too)
+PAPER_FILTERS ?= median bilateral
 # test processes for make test: one per core
 TEST_WORKERS ?= auto
 
@@ -86,10 +89,10 @@ paper: setup
 	done
 	$(BIN)/driveguard train-seg --data $(DATA) --out $(SEG_RUN) -q $(SEG_ARGS) \
 	  $(if $(wildcard $(SEG_RUN)/last.pt),--resume,)
-	$(BIN)/driveguard eval --data $(DATA) --seg $(SEG_RUN) --out $(RESULTS)/paper \
+	$(BIN)/driveguard eval --data $(DATA) --seg $(SEG_RUN) --out $(RESULTS)/paper --filters $(PAPER_FILTERS) \
 	  --runs runs/paper/ae-mse runs/paper/scae-mse runs/paper/scae-ssim runs/paper/scae-ssim-mse \
 	  runs/paper/stae-ssim-mse
-	$(BIN)/driveguard eval --data $(DATA) --seg $(SEG_RUN) --out $(RESULTS)/paper-strong \
+	$(BIN)/driveguard eval --data $(DATA) --seg $(SEG_RUN) --out $(RESULTS)/paper-strong --filters $(PAPER_FILTERS) \
 	  --runs runs/paper/stae-ssim-mse-strong
 
 bench: setup

@@ -100,6 +100,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         detector=args.detector,
         clean_chroma=args.clean_chroma,
+        filters=args.filters,
     )
     print((Path(args.out) / "table.md").read_text(encoding="utf-8").split("\n## ")[0])
     return 0
@@ -340,6 +341,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--clean-chroma",
         action="store_true",
         help="also each restorer's output with the clean frame's chroma: how much of the loss is colour",
+    )
+    p.add_argument(
+        "--filters",
+        nargs="+",
+        metavar="FILTER",
+        help="classic filters to compare, of median, bilateral, nlm and nlm-multi (default: all four; "
+        "the paper's Table 2 has median bilateral)",
     )
     p.set_defaults(func=_cmd_eval)
     p = sub.add_parser("train-detect", help="train the attack detector: P(attacked) and a level per frame")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -99,6 +100,7 @@ def evaluate(
     progress: bool = False,
     detector: str | None = None,
     clean_chroma: bool = False,
+    filters: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Evaluate and write table.md, results.json, results.csv and grid.png into `out`.
 
@@ -106,7 +108,15 @@ def evaluate(
     a `detector` run, each restorer also gets a gated row (restore only the frames the
     detector flags) and the report an attack-detection section. With `clean_chroma`, each
     restorer also gets a row of its output's luma with the clean frame's chroma: how much
-    of what segmentation loses on its output is colour."""
+    of what segmentation loses on its output is colour. `filters`: the classic filters
+    compared (None: all of driveguard.filters.FILTERS; the paper's Table 2 has median and
+    bilateral)."""
+    wanted = tuple(dict.fromkeys(FILTERS if filters is None else filters))
+    unknown = [name for name in wanted if name not in FILTERS]
+    if unknown or not wanted:
+        raise ValueError(
+            f"filters {', '.join(map(repr, unknown)) or '(none)'}: name one or more of {', '.join(FILTERS)}"
+        )
     dev = pick_device(device)
     segnet = load_segnet(seg_run, dev)
     loaded = [load_restorer(Path(r), dev) for r in runs]
@@ -132,15 +142,15 @@ def evaluate(
         (_image(s["degraded"]), _image(s["clean"]), _image(s["previous"]))
         for s in (val[i] for i in range(min(6, len(val))))
     ]
-    filters = {name: get_filter(name, **choose_parameters(name, val_samples)) for name in FILTERS}
-    methods = ["unguarded", *filters, *(name for name, _ in restorers)]
+    chosen = {name: get_filter(name, **choose_parameters(name, val_samples)) for name in wanted}
+    methods = ["unguarded", *chosen, *(name for name, _ in restorers)]
     gate = load_detector(detector, dev) if detector else None
     if gate is not None:
         methods += [f"{name}{GATED}" for name, _ in restorers]
     if clean_chroma:
         methods += [f"{name}{CLEAN_CHROMA}" for name, _ in restorers]
-    # the grid shows the attacked frame, the median filter and up to two restorers
-    shown = ["unguarded", "median", *[name for name, _ in restorers][-2:]]
+    # the grid shows the attacked frame, the first filter (median by default) and up to two restorers
+    shown = ["unguarded", wanted[0], *[name for name, _ in restorers][-2:]]
     results: dict[str, dict[int, dict[str, float]]] = {m: {} for m in methods}
     grid_rows = []
     bar = tqdm(total=len(LEVELS) * frames, desc="eval", unit="frame", disable=None if progress else True)
@@ -159,7 +169,7 @@ def evaluate(
             truth = test.dataset.load_frame(episode, i, ("labels",))["labels"]
             clean, degraded, previous = _image(s["clean"]), _image(s["degraded"]), _image(s["previous"])
             outputs = {"unguarded": degraded}
-            for name, f in filters.items():
+            for name, f in chosen.items():
                 outputs[name] = f(degraded, previous)
             outputs.update(_restore(restorers, s["degraded"], s["previous"], dev))
             if gate is not None:
@@ -190,7 +200,7 @@ def evaluate(
             results[name][level]["miou"] = confusion[name].mean_iou()
             results[name][level]["class_iou"] = {CLASSES[c].name: v for c, v in confusion[name].iou().items()}
     bar.close()
-    grid_rows.append(_blank_row(data, filters, restorers, segnet, dev, shown, seed, profile))
+    grid_rows.append(_blank_row(data, chosen, restorers, segnet, dev, shown, seed, profile))
     summary = {
         m: {k: float(np.mean([results[m][lv][k] for lv in LEVELS[1:]])) for k in REPORTED} for m in methods
     }
@@ -206,7 +216,7 @@ def evaluate(
         "frames_per_level": frames,
         "attacks": profile,
         "attack_profile": asdict(get_profile(profile)),
-        "filters": {name: f.__dict__ for name, f in filters.items()},
+        "filters": {name: f.__dict__ for name, f in chosen.items()},
         "clean_miou": clean_miou,
         "paper_table2": {m: dict(zip(METRICS, v)) for m, v in PAPER_TABLE2.items()},
     }

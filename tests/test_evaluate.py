@@ -140,6 +140,25 @@ def test_clean_chroma_rows_score_the_output_with_the_clean_colour(runs, tmp_path
     assert "clean chroma" not in finding
 
 
+def test_eval_compares_only_the_filters_named(runs, tmp_path, capsys):
+    root, data = runs
+    args = ["eval", "--data", str(data), "--seg", str(root / "seg"), "--runs", str(root / "stae")]
+    out = tmp_path / "r"
+    assert (
+        main([*args, "--out", str(out), "--frames", "1", "--device", "cpu", "-q", "--filters", "bilateral"])
+        == 0
+    )
+    report = json.loads((out / "results.json").read_text())
+    assert report["methods"] == ["unguarded", "bilateral", "STAE(SSIM-MSE)"]
+    assert list(report["filters"]) == ["bilateral"] and "| median" not in (out / "table.md").read_text()
+    # the grid's filter column is the first filter named: the grid is still drawn
+    assert (out / "grid.png").is_file()
+    # a filter that does not exist: named, with the ones that do, and nothing written
+    assert main([*args, "--out", str(tmp_path / "bad"), "--filters", "median", "wiener"]) == 2
+    err = capsys.readouterr().err
+    assert "'wiener'" in err and "nlm-multi" in err and not (tmp_path / "bad").exists()
+
+
 def test_eval_names_missing_checkpoints(runs, tmp_path, capsys):
     root, data = runs
     args = ["eval", "--data", str(data), "--seg", str(root / "seg"), "--out", str(tmp_path / "r")]
