@@ -142,6 +142,12 @@ def _other_model(tmp, ds, runs, mp):
     return [(driveguard, _eval(ds, runs / "seg", runs / "seg", tmp / "e"))]
 
 
+def _unknown_filter(tmp, ds, runs, mp):
+    return [
+        (driveguard, [*_eval(ds, runs / "stae", runs / "seg", tmp / "e"), "--filters", "median", "wiener"])
+    ]
+
+
 def _truncated_checkpoint(tmp, ds, runs, mp):
     shutil.copytree(runs / "stae", tmp / "cut")
     _truncate(tmp / "cut" / "best.pt")
@@ -203,6 +209,10 @@ CASES = {
     "a checkpoint of another model": (
         _other_model,
         r"is not a restorer checkpoint \(model .segnet.\)",
+    ),
+    "a classic filter that does not exist": (
+        _unknown_filter,
+        r"filters 'wiener': name one or more of median, bilateral, nlm, nlm-multi",
     ),
     "a truncated checkpoint": (
         _truncated_checkpoint,
