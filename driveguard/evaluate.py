@@ -25,7 +25,7 @@ from driveguard.data import RestorationFrames, evaluation_frames
 from driveguard.degrade import DEFAULT_PROFILE, Attack, get_profile
 from driveguard.detect import detection_report, format_detection, load_detector
 from driveguard.detect import predict as detect_predict
-from driveguard.filters import FILTERS, choose_parameters, get_filter
+from driveguard.filters import choose_parameters, filter_names, get_filter
 from driveguard.loop import pick_device
 from driveguard.metrics import Confusion, image_metrics, relative_drop, with_chroma
 from driveguard.segment import load_segnet, predict
@@ -111,12 +111,7 @@ def evaluate(
     of what segmentation loses on its output is colour. `filters`: the classic filters
     compared (None: all of driveguard.filters.FILTERS; the paper's Table 2 has median and
     bilateral)."""
-    wanted = tuple(dict.fromkeys(FILTERS if filters is None else filters))
-    unknown = [name for name in wanted if name not in FILTERS]
-    if unknown or not wanted:
-        raise ValueError(
-            f"filters {', '.join(map(repr, unknown)) or '(none)'}: name one or more of {', '.join(FILTERS)}"
-        )
+    wanted = filter_names(filters)  # before any model is loaded
     dev = pick_device(device)
     segnet = load_segnet(seg_run, dev)
     loaded = [load_restorer(Path(r), dev) for r in runs]

@@ -3,6 +3,7 @@ multi-frame non-local means that also draws on the previous frame (the classical
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -74,6 +75,18 @@ GRIDS = {
     "nlm": [{"h": h} for h in (10.0, 25.0, 50.0)],
     "nlm-multi": [{"h": h} for h in (10.0, 25.0, 50.0)],
 }
+
+
+def filter_names(names: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The filters named, each once and in order (None: all of FILTERS); ValueError names any
+    that does not exist, with the ones that do."""
+    wanted = tuple(dict.fromkeys(FILTERS if names is None else names))
+    unknown = [name for name in wanted if name not in FILTERS]
+    if unknown or not wanted:
+        raise ValueError(
+            f"filters {', '.join(map(repr, unknown)) or '(none)'}: name one or more of {', '.join(FILTERS)}"
+        )
+    return wanted
 
 
 def get_filter(name: str, **params):
