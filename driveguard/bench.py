@@ -17,7 +17,7 @@ from driveguard.detect import Detector, DetectorGraph
 from driveguard.losses import get_loss
 from driveguard.memory import keep_freed_memory
 from driveguard.metrics import image_metrics
-from driveguard.models import MODELS, get_model
+from driveguard.models import CHANNELS, MODELS, get_model
 from driveguard.train import StepSampler, autocast_dtype, cpu_has_bf16, step_batches, to_device, train_step
 
 
@@ -54,22 +54,26 @@ def _rates(calls: dict[str, tuple[Callable[[], object], int, int]], rounds: int)
 
 
 @torch.no_grad()
-def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
+def run_bench(
+    width: int = 512, height: int = 256, repeats: int = 5, channels: tuple[int, ...] = CHANNELS
+) -> dict:
+    """Frames/s of every restorer (at `channels`' widths), the attack detector and the filters."""
     result: dict = {
         "size": f"{width}x{height}",
+        "channels": list(channels),
         "threads": torch.get_num_threads(),
         "malloc": _malloc(),
         "frames_per_s": {},
     }
     calls = {}
     for name in MODELS:
-        model = get_model(name).eval().to(memory_format=torch.channels_last)
+        model = get_model(name, channels=channels).eval().to(memory_format=torch.channels_last)
         for batch in (1, 8):
             x = torch.rand(batch, 3, height, width).to(memory_format=torch.channels_last)
             prev = x if model.temporal else None
             calls[f"{name} b{batch}"] = (lambda m=model, x=x, p=prev: m(x, p), batch, 1)
     result["frames_per_s"].update(_rates(calls, repeats))
-    stae_ort, detector_ort = _onnx_runtime(width, height, repeats)
+    stae_ort, detector_ort = _onnx_runtime(width, height, repeats, channels)
     result["frames_per_s"].update(stae_ort)
     detector = DetectorGraph(Detector().eval())  # as load_detector gives it
     calls = {}
@@ -87,7 +91,9 @@ def run_bench(width: int = 512, height: int = 256, repeats: int = 5) -> dict:
     return result
 
 
-def _onnx_runtime(width: int, height: int, repeats: int) -> tuple[dict[str, float], dict[str, float]]:
+def _onnx_runtime(
+    width: int, height: int, repeats: int, channels: tuple[int, ...] = CHANNELS
+) -> tuple[dict[str, float], dict[str, float]]:
     """The rows of STAE at batch 1, and of the attack detector at batch 1 and 8, on ONNX
     Runtime, exported from the same (untrained) weights as the torch rows."""
     try:
@@ -99,7 +105,7 @@ def _onnx_runtime(width: int, height: int, repeats: int) -> tuple[dict[str, floa
     options = ort.SessionOptions()
     options.intra_op_num_threads = torch.get_num_threads()
     with tempfile.TemporaryDirectory() as folder:
-        export_model(get_model("stae"), f"{folder}/stae.onnx", {})
+        export_model(get_model("stae", channels=channels), f"{folder}/stae.onnx", {})
         export_detector(Detector(), f"{folder}/detector.onnx", {})
         stae, detector = (
             ort.InferenceSession(f"{folder}/{name}.onnx", options, providers=["CPUExecutionProvider"])
@@ -121,7 +127,11 @@ def _onnx_runtime(width: int, height: int, repeats: int) -> tuple[dict[str, floa
 
 
 def format_report(result: dict) -> str:
-    lines = [f"driveguard bench {result['size']}, {result['threads']} threads, malloc: {result['malloc']}"]
+    widths = "x".join(map(str, result["channels"]))
+    lines = [
+        f"driveguard bench {result['size']}, restorers {widths} channels, {result['threads']} threads, "
+        f"malloc: {result['malloc']}"
+    ]
     lines += [f"  {k:14s} {v:8.1f} frames/s" for k, v in result["frames_per_s"].items()]
     lines.append(json.dumps(result, sort_keys=True))
     return "\n".join(lines)

@@ -14,6 +14,7 @@ from simdata import __version__
 from simdata.flags import (
     config_flags,
     config_from_args,
+    field_default,
     named_flags,
     non_negative_int,
     positive_int,
@@ -133,7 +134,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
     w, h = args.size
     print(f"{'model':6s} {'parameters':>11s} {'multiply-adds at ' + f'{w}x{h}':>26s}")
     for name in MODELS:
-        model = get_model(name)
+        model = get_model(name, channels=tuple(args.channels))
         print(f"{name:6s} {count_parameters(model):11,d} {multiply_adds(model, w, h) / 1e9:23.2f} G")
     return 0
 
@@ -188,7 +189,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             raise ValueError("--train needs --data DIR: training images/s includes making samples from it")
         print(format_train_report(train_bench(args.data, steps=args.steps, repeats=args.repeats)))
         return 0
-    print(format_report(run_bench(*args.size)))
+    print(format_report(run_bench(*args.size, channels=tuple(args.channels))))
     return 0
 
 
@@ -226,6 +227,12 @@ def build_parser() -> argparse.ArgumentParser:
                 type=positive_int,
                 metavar="N",
                 help="depthwise filters per RGB channel in the first layer (1: a 3-channel first layer)",
+            ),
+            "channels": dict(
+                type=positive_int,
+                nargs=4,
+                metavar=("C1", "C2", "C3", "C4"),
+                help="output channels of encoder layers 1-4, mirrored by the decoder",
             ),
             "epochs": dict(type=positive_int, help="passes over the train frames; the paper trained 200"),
             "max_steps": MAX_STEPS,
@@ -415,6 +422,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_export)
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="frame size")
+    p.add_argument(
+        "--channels",
+        type=positive_int,
+        nargs=4,
+        default=field_default(TrainConfig, "channels"),
+        metavar=("C1", "C2", "C3", "C4"),
+        help="widths of the models (as `driveguard train --channels`)",
+    )
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("bench", help="restoration frames/s for every model and the filters")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="frame size")
@@ -431,6 +446,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("town", "highway3d"),
         help="steps/s of simdata/Town-v0 or Highway3D-v0 plain, attacked and guarded, with PSNR (--size "
         "applies; 256x128 is what the README reports)",
+    )
+    p.add_argument(
+        "--channels",
+        type=positive_int,
+        nargs=4,
+        default=field_default(TrainConfig, "channels"),
+        metavar=("C1", "C2", "C3", "C4"),
+        help="widths of the restorers timed (as `driveguard train --channels`)",
     )
     p.add_argument("--run", metavar="RUN_DIR", help="the restorer of --env (a `driveguard train` run)")
     p.add_argument("--onnx", metavar="FILE.onnx", help="or an exported restorer, on ONNX Runtime")

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from driveguard.degrade import DEFAULT_PROFILE, RESTORER_CLEAN_SHARE, get_profile
 
 MODEL_NAMES = ("ae", "scae", "stae")  # driveguard.models.MODELS
+RESTORER_CHANNELS = (24, 48, 96, 192)  # driveguard.models.CHANNELS
 LOSS_NAMES = ("mse", "ssim", "ssim-mse")  # driveguard.losses.LOSSES
 SCHEDULES = {"cosine": 4e-3, "paper": 1e-4}  # name -> default peak learning rate
 PRECISIONS = ("auto", "fp32", "bf16")
@@ -55,6 +56,9 @@ class TrainConfig:
     relative_chroma: float = 0.0
     # depthwise filters per RGB channel in the first layer (driveguard.models.STEM)
     stem: int = 8
+    # output channels of encoder layers 1-4 (the decoder mirrors them); the first is also the
+    # width of the last decoder layer, which runs at full resolution
+    channels: tuple[int, int, int, int] = RESTORER_CHANNELS
     epochs: int = 24
     # stop after this many steps in all (0: run every epoch); for quick runs and tests
     max_steps: int = 0
@@ -110,6 +114,9 @@ class TrainConfig:
         if self.precision not in PRECISIONS:
             raise ValueError(f"unknown precision {self.precision!r}; valid: {', '.join(PRECISIONS)}")
         _at_least(self, 1, "stem", "epochs", "batch_size", "val_frames")
+        object.__setattr__(self, "channels", tuple(self.channels))
+        if len(self.channels) != 4 or min(self.channels) < 1:
+            raise ValueError(f"channels must be 4 widths >= 1 (encoder layers 1-4), got {self.channels}")
         _check_finish(self)
         if self.workers is None:
             object.__setattr__(self, "workers", max(0, min(4, (os.cpu_count() or 1) - 2)))

@@ -44,7 +44,7 @@ from driveguard.loop import (
     resumed_config,
 )
 from driveguard.losses import SSIM_WEIGHT, TERMS, clean_weighted, get_loss, psnr, ssim
-from driveguard.models import MODELS, count_parameters, get_model
+from driveguard.models import CHANNELS, MODELS, count_parameters, get_model
 
 
 def learning_rate(cfg: TrainConfig, step: int, total: int, crop_steps: int | None = None) -> float:
@@ -188,6 +188,8 @@ def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
         **ckpt["config"],
     }
     saved["crop"], saved["saturation"] = tuple(saved["crop"]), tuple(saved["saturation"])
+    # runs from before `channels` was a setting: their model's own widths
+    saved.setdefault("channels", tuple(model_args(ckpt).get("channels", CHANNELS)))
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     return TrainConfig(**{k: v for k, v in saved.items() if k in known})
 
@@ -394,7 +396,8 @@ def train(
                 f"use --model {ckpt['model_name']}, or another --out"
             )
         cfg = resumed_config(config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE, named)
-    model = get_model(cfg.model, **(model_args(ckpt) if ckpt else {"stem": cfg.stem})).to(device)
+    widths = model_args(ckpt) if ckpt else {"stem": cfg.stem, "channels": cfg.channels}
+    model = get_model(cfg.model, **widths).to(device)
     if device.type == "cpu":
         model = model.to(memory_format=torch.channels_last)
     net = model

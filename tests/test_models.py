@@ -18,7 +18,15 @@ from driveguard.losses import (
     ssim,
     ssim_mse_loss,
 )
-from driveguard.models import MODELS, STEM, InferenceGraph, count_parameters, get_model, multiply_adds
+from driveguard.models import (
+    CHANNELS,
+    MODELS,
+    STEM,
+    InferenceGraph,
+    count_parameters,
+    get_model,
+    multiply_adds,
+)
 
 
 @pytest.mark.parametrize("name", MODELS)
@@ -57,6 +65,30 @@ def test_the_first_layer_keeps_stem_filters_per_rgb_channel():
         assert model(torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)).shape == (1, 3, 32, 64)
     with pytest.raises(ValueError, match="stem must be >= 1, got 0"):
         TrainConfig(data="d", out="o", stem=0)
+
+
+def test_the_widths_are_the_ones_asked_and_training_defaults_to_the_models():
+    assert TrainConfig(data="d", out="o").channels == CHANNELS
+    model = get_model("stae", channels=(8, 16, 24, 32))
+    assert [model.enc1.pointwise.out_channels, model.enc4.pointwise.out_channels] == [8, 32]
+    assert model.dec4.conv.depthwise.in_channels == 16  # decoder layer 3's 8 and encoder layer 1's skip
+    assert model(torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)).shape == (1, 3, 32, 64)
+    for bad in ((8, 16, 24), (8, 0, 24, 32)):
+        with pytest.raises(ValueError, match="channels must be 4 widths >= 1"):
+            TrainConfig(data="d", out="o", channels=bad)
+
+
+def test_info_counts_the_models_at_the_widths_asked(capsys):
+    from driveguard.cli import main
+
+    def parameters(*flags: str) -> dict[str, int]:
+        assert main(["info", "--size", "64x32", *flags]) == 0
+        rows = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+        return {row[0]: int(row[1].replace(",", "")) for row in rows}
+
+    assert parameters()["stae"] == count_parameters(get_model("stae"))
+    narrow = parameters("--channels", "8", "16", "24", "32")
+    assert narrow == {name: count_parameters(get_model(name, channels=(8, 16, 24, 32))) for name in MODELS}
 
 
 def test_skips_and_streams_add_parameters_and_work():

@@ -132,6 +132,22 @@ def test_bench_times_onnx_runtime_beside_torch():
     assert rows <= set(rates) and all(rates[row] > 0 for row in rows)
 
 
+def test_bench_times_the_restorers_at_the_widths_asked(monkeypatch):
+    from driveguard import bench
+
+    built, get_model = [], bench.get_model
+
+    def recording(name, **args):
+        built.append(args["channels"])
+        return get_model(name, **args)
+
+    monkeypatch.setattr(bench, "get_model", recording)
+    result = bench.run_bench(64, 32, repeats=1, channels=(8, 16, 24, 32))
+    assert result["channels"] == [8, 16, 24, 32] and set(built) == {(8, 16, 24, 32)}
+    assert len(built) == 4  # AE, SCAE and STAE on torch, STAE for ONNX Runtime
+    assert "restorers 8x16x24x32 channels" in bench.format_report(result)
+
+
 def test_bench_times_its_rows_in_interleaved_rounds():
     from driveguard.bench import _time
 

@@ -164,6 +164,21 @@ def test_a_run_keeps_its_first_layer_and_one_saved_before_stem_loads_with_three_
     assert config_from_checkpoint(legacy).stem == 1
 
 
+def test_a_run_of_other_widths_keeps_them_and_one_saved_before_channels_reads_its_model(data, tmp_path):
+    train(_cfg(data, tmp_path / "run", max_steps=1, channels=(8, 16, 24, 32)), progress=False)
+    ckpt = checkpoint.load(tmp_path / "run" / LAST)
+    assert ckpt["model_args"]["channels"] == [8, 16, 24, 32]
+    assert config_from_checkpoint(ckpt).channels == (8, 16, 24, 32)
+    _, restorer, _ = load_restorer(tmp_path / "run")
+    assert restorer.channels == (8, 16, 24, 32) and restorer.head.in_channels == 8
+    # resuming without --channels goes on at the run's own widths
+    train(_cfg(data, tmp_path / "run", max_steps=2), resume=True, progress=False)
+    assert checkpoint.load(tmp_path / "run" / LAST)["model"]["enc4.pointwise.weight"].shape[0] == 32
+    # a run from before `channels` was a setting: its config has none, its model_args say
+    legacy = {**ckpt, "config": {k: v for k, v in ckpt["config"].items() if k != "channels"}}
+    assert config_from_checkpoint(legacy).channels == (8, 16, 24, 32)
+
+
 def test_a_run_with_a_clean_weight_saves_it_trains_by_it_and_is_named_by_it(data, tmp_path):
     train(_cfg(data, tmp_path / "run", max_steps=4, clean_weight=3.0), progress=False)
     train(_cfg(data, tmp_path / "alike", max_steps=4), progress=False)
