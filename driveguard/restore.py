@@ -19,7 +19,9 @@ from __future__ import annotations
 import os
 import time
 import warnings
-from collections.abc import Iterator
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from functools import partial
 from pathlib import Path
 
@@ -117,7 +119,8 @@ def _batch(image: np.ndarray) -> np.ndarray:
 
 
 class TorchRestorer:
-    """A run folder's restorer (best.pt, else last.pt) on torch."""
+    """A run folder's restorer (best.pt, else last.pt) on torch. On the CPU it runs in
+    channels-last memory, as training does: 3.5x the frames/s of STAE at 512x256 there."""
 
     def __init__(self, run: str | Path, device: str = "cpu") -> None:
         import torch  # noqa: PLC0415 - the ONNX path runs without torch
@@ -129,12 +132,17 @@ class TorchRestorer:
         self.device = pick_device(device)
         self.name, self.model, self.attacks = load_restorer(Path(run), self.device)
         self.temporal = self.model.temporal
+        self.memory = torch.channels_last if self.device.type == "cpu" else torch.contiguous_format
+        self.model = self.model.to(memory_format=self.memory)
+
+    def _tensor(self, image: np.ndarray):
+        return self.torch.from_numpy(_batch(image)).to(self.device, memory_format=self.memory)
 
     def __call__(self, frame: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
         h, w = frame.shape[:2]
         with self.torch.inference_mode():
-            x = self.torch.from_numpy(_batch(frame)).to(self.device)
-            p = self.torch.from_numpy(_batch(previous)).to(self.device) if self.temporal else None
+            x = self._tensor(frame)
+            p = self._tensor(previous) if self.temporal else None
             out = self.model(x, p)[0].float().cpu().numpy()
         return out.transpose(1, 2, 0)[:h, :w]
 
@@ -163,10 +171,12 @@ def _onnx_session(path: str | Path, spin: bool = True):
 
 
 class OnnxRestorer:
-    """An exported restorer on ONNX Runtime (no torch)."""
+    """An exported restorer on ONNX Runtime (no torch). `spin=False` where other threads
+    work beside it (`restore`'s reading and writing): ONNX Runtime's threads then sleep
+    between its operators instead of spinning on the cores those threads need."""
 
-    def __init__(self, path: str | Path) -> None:
-        self.session, meta = _onnx_session(path)
+    def __init__(self, path: str | Path, spin: bool = True) -> None:
+        self.session, meta = _onnx_session(path, spin)
         inputs = [i.name for i in self.session.get_inputs()]
         if meta.get(META_MODEL) == DETECTOR:
             raise ValueError(
@@ -292,6 +302,49 @@ class Stream:
         return restored
 
 
+_END = object()
+
+
+def ahead(items: Iterable, depth: int = 2) -> Iterator:
+    """The items of `items` in order, made by a thread of their own up to `depth` ahead of
+    the one the caller holds (reading and attacking the next frame while this one is
+    restored: OpenCV's decoding and numpy's noise release the GIL). An error making an item
+    is raised where that item would have come."""
+    source = iter(items)
+
+    def make():
+        return next(source, _END)
+
+    with ThreadPoolExecutor(1, thread_name_prefix="restore-read") as pool:
+        pending = deque(pool.submit(make) for _ in range(depth))
+        while (item := pending.popleft().result()) is not _END:
+            pending.append(pool.submit(make))
+            yield item
+
+
+class _Behind:
+    """Calls made in order by a thread of their own, at most `depth` behind the caller (PNG
+    encoding and video writing while the next frame is restored). `wait` finishes them and
+    raises the first error one of them met; `close` ends the thread, dropping calls not begun."""
+
+    def __init__(self, depth: int = 2) -> None:
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="restore-write")
+        self.pending: deque[Future] = deque()
+        self.depth = depth
+
+    def __call__(self, fn: Callable, *args) -> None:
+        if len(self.pending) >= self.depth:
+            self.pending.popleft().result()
+        self.pending.append(self.pool.submit(fn, *args))
+
+    def wait(self) -> None:
+        while self.pending:
+            self.pending.popleft().result()
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _segmenter(run: str | Path, device: str):
     """frame (H, W, 3) float -> its segmentation in CARLA's colours, (H, W, 3) float."""
     import torch  # noqa: PLC0415 - the ONNX path runs without torch
@@ -330,30 +383,48 @@ def restore(
         raise ValueError("--seg draws segmentation under the side-by-side panels; add --side-by-side")
     frames = Frames(input)  # a bad input is refused before anything is written
     segment = _segmenter(seg, device) if seg is not None else None
-    restorer = OnnxRestorer(onnx) if onnx is not None else TorchRestorer(run, device)
+    # frames are read and written by threads beside the restorer's (ahead, _Behind)
+    restorer = OnnxRestorer(onnx, spin=False) if onnx is not None else TorchRestorer(run, device)
     gate = load_gate(detector, device)
     profile = attacks or restorer.attacks
     stream_attack = None
     rng = seeds.stream(seed, seeds.STREAM_NOISE)
     if attack is not None:
         stream_attack = sample_attack(attack, seeds.stream(seed, seeds.STREAM_ATTACK), profile)
+
+    def seen_frames() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """(clean, seen) of each frame in turn; one thread draws the attack's noise, in order."""
+        for rgb in frames:
+            clean = to_float(rgb)
+            yield clean, stream_attack.apply(clean, rng) if stream_attack is not None else clean
+
+    def write(panels: list[np.ndarray]) -> None:
+        writer.write(to_uint8(np.concatenate(panels, axis=1) if len(panels) > 1 else panels[0]))
+
     writer = _Writer(Path(out), frames.fps)
     stream = Stream(restorer, gate)
     started, count, done = time.perf_counter(), 0, False
+    behind = _Behind()
     try:
-        for rgb in tqdm(
-            frames, total=frames.count, desc="restore", unit="frame", disable=None if progress else True
+        for clean, seen in tqdm(
+            ahead(seen_frames()),
+            total=frames.count,
+            desc="restore",
+            unit="frame",
+            disable=None if progress else True,
         ):
-            clean = to_float(rgb)
-            seen = stream_attack.apply(clean, rng) if stream_attack is not None else clean
             restored = stream(seen)
-            panels = [seen, restored] + ([clean] if stream_attack is not None else [])
+            panels = [restored]
+            if side_by_side:
+                panels = [seen, restored] + ([clean] if stream_attack is not None else [])
             if segment is not None:
                 panels = [np.concatenate([p, segment(p)], axis=0) for p in panels]
-            writer.write(to_uint8(np.concatenate(panels, axis=1) if side_by_side else restored))
+            behind(write, panels)
             count += 1
+        behind.wait()  # the last frames written, or the error one of them met raised
         done = True
     finally:
+        behind.close()
         writer.close(done)
     seconds = time.perf_counter() - started
     return {

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 
 import cv2
 import numpy as np
@@ -11,8 +12,10 @@ import onnxruntime as ort
 import pytest
 import torch
 
+from driveguard import seeds
 from driveguard.cli import main
-from driveguard.restore import export, pad16
+from driveguard.degrade import sample_attack, to_float, to_uint8
+from driveguard.restore import Frames, Stream, TorchRestorer, _Behind, ahead, export, pad16
 from driveguard.train import TrainConfig, load_restorer, train
 
 
@@ -71,6 +74,49 @@ def test_restore_writes_side_by_side_pngs_and_an_mp4_with_torch_and_onnx(runs, t
     video = cv2.VideoCapture(str(tmp_path / "l3.mp4"))
     assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == 8 and int(video.get(cv2.CAP_PROP_FRAME_WIDTH)) == 192
     assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_frames_read_and_written_by_threads_are_the_stream_restored_in_order(runs, tmp_path):
+    root, data = runs
+    episode = data / "episodes" / "town03" / "ep000"
+    assert main(["restore", "--input", str(episode), "--attack", "3", "--run", str(root / "stae"),
+                 "--out", str(tmp_path / "out"), "-q"]) == 0  # fmt: skip
+    # the same stream frame by frame in this thread: one attack, its noise drawn in frame order
+    restorer = TorchRestorer(root / "stae")
+    attack = sample_attack(3, seeds.stream(0, seeds.STREAM_ATTACK), restorer.attacks)
+    rng, stream = seeds.stream(0, seeds.STREAM_NOISE), Stream(restorer)
+    for i, rgb in enumerate(Frames(episode)):
+        expected = to_uint8(stream(attack.apply(to_float(rgb), rng)))
+        assert np.array_equal(cv2.imread(str(tmp_path / "out" / f"{i:06d}.png"))[:, :, ::-1], expected), i
+
+
+def test_ahead_keeps_the_order_and_raises_an_error_where_its_item_was():
+    def items():
+        yield from range(5)
+        raise ValueError("frame 5 is truncated")
+
+    got = []
+    with pytest.raises(ValueError, match="frame 5 is truncated"):
+        for item in ahead(items(), depth=3):
+            got.append(item)
+    assert got == [0, 1, 2, 3, 4]
+    threads = threading.active_count()
+    stream = ahead(iter(range(100)), depth=2)
+    assert next(stream) == 0
+    stream.close()  # the caller stops early: the reading thread ends with it
+    assert threading.active_count() == threads
+
+
+def test_calls_behind_run_in_order_and_a_failed_write_is_raised():
+    done, behind = [], _Behind(depth=2)
+    for i in range(6):
+        behind(done.append, i)
+    behind.wait()
+    assert done == list(range(6))
+    behind(lambda: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        behind.wait()
+    behind.close()
 
 
 def test_a_frame_of_another_size_is_padded_and_cropped_back(runs, tmp_path):
