@@ -93,7 +93,9 @@ def test_every_flag_has_a_help_line_that_shows_its_default(name, command):
         default = action.default
         if action.option_strings and default not in (None, False, []):
             shown = str(default)
-            if isinstance(default, tuple):  # a WxH size of ints, or a LO,HI range such as --saturation
+            if isinstance(default, tuple) and isinstance(action.nargs, int):  # typed one by one
+                shown = " ".join(map(str, default))  # as --channels 24 48 96 192
+            elif isinstance(default, tuple):  # a WxH size of ints, or a LO,HI range such as --saturation
                 shown = ("x" if all(isinstance(v, int) for v in default) else ",").join(map(str, default))
             line = " ".join(text.split())  # argparse wraps help text
             assert "default" in action.help or f"(default: {shown})" in line, (name, action.option_strings)
