@@ -322,7 +322,7 @@ def ahead(items: Iterable, depth: int = 2) -> Iterator:
             yield item
 
 
-class _Behind:
+class Behind:
     """Calls made in order by a thread of their own, at most `depth` behind the caller (PNG
     encoding and video writing while the next frame is restored). `wait` finishes them and
     raises the first error one of them met; `close` ends the thread, dropping calls not begun."""
@@ -383,7 +383,7 @@ def restore(
         raise ValueError("--seg draws segmentation under the side-by-side panels; add --side-by-side")
     frames = Frames(input)  # a bad input is refused before anything is written
     segment = _segmenter(seg, device) if seg is not None else None
-    # frames are read and written by threads beside the restorer's (ahead, _Behind)
+    # frames are read and written by threads beside the restorer's (ahead, Behind)
     restorer = OnnxRestorer(onnx, spin=False) if onnx is not None else TorchRestorer(run, device)
     gate = load_gate(detector, device)
     profile = attacks or restorer.attacks
@@ -404,7 +404,7 @@ def restore(
     writer = _Writer(Path(out), frames.fps)
     stream = Stream(restorer, gate)
     started, count, done = time.perf_counter(), 0, False
-    behind = _Behind()
+    behind = Behind()
     try:
         for clean, seen in tqdm(
             ahead(seen_frames()),

@@ -15,7 +15,7 @@ import torch
 from driveguard import seeds
 from driveguard.cli import main
 from driveguard.degrade import sample_attack, to_float, to_uint8
-from driveguard.restore import Frames, Stream, TorchRestorer, _Behind, ahead, export, pad16
+from driveguard.restore import Behind, Frames, Stream, TorchRestorer, ahead, export, pad16
 from driveguard.train import TrainConfig, load_restorer, train
 
 
@@ -108,7 +108,7 @@ def test_ahead_keeps_the_order_and_raises_an_error_where_its_item_was():
 
 
 def test_calls_behind_run_in_order_and_a_failed_write_is_raised():
-    done, behind = [], _Behind(depth=2)
+    done, behind = [], Behind(depth=2)
     for i in range(6):
         behind(done.append, i)
     behind.wait()
