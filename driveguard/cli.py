@@ -8,13 +8,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from driveguard.config import DetectConfig, SegConfig, TrainConfig
+from driveguard.config import RESTORER_CHANNELS, DetectConfig, SegConfig, TrainConfig
 from driveguard.memory import keep_freed_memory
 from simdata import __version__
 from simdata.flags import (
     config_flags,
     config_from_args,
-    field_default,
     named_flags,
     non_negative_int,
     positive_int,
@@ -37,6 +36,8 @@ DATA = dict(metavar="DIR", help="a dataset made by `simdata generate`")
 OUT = dict(metavar="RUN_DIR", help="folder for checkpoints and the log")
 MAX_STEPS = dict(type=int, metavar="N", help="stop after N steps (0: all epochs)")
 CROP = dict(type=size_arg, metavar="WxH", help="training crop size")
+# the restorers' widths: `driveguard train --channels`, and `info` and `bench` at other widths
+WIDTHS = dict(type=positive_int, nargs=4, metavar=("C1", "C2", "C3", "C4"))
 WARMUP = dict(type=float, help="share of the steps warming up")
 DEVICE = dict(help="auto (CUDA when present), cpu or cuda")
 FINISH = {
@@ -228,12 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
                 metavar="N",
                 help="depthwise filters per RGB channel in the first layer (1: a 3-channel first layer)",
             ),
-            "channels": dict(
-                type=positive_int,
-                nargs=4,
-                metavar=("C1", "C2", "C3", "C4"),
-                help="output channels of encoder layers 1-4, mirrored by the decoder",
-            ),
+            "channels": dict(**WIDTHS, help="output channels of encoder layers 1-4, mirrored by the decoder"),
             "epochs": dict(type=positive_int, help="passes over the train frames; the paper trained 200"),
             "max_steps": MAX_STEPS,
             "batch_size": dict(type=positive_int, help="samples per step"),
@@ -423,12 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="parameters and multiply-adds of every model")
     p.add_argument("--size", type=size_arg, default=(512, 256), metavar="WxH", help="frame size")
     p.add_argument(
-        "--channels",
-        type=positive_int,
-        nargs=4,
-        default=field_default(TrainConfig, "channels"),
-        metavar=("C1", "C2", "C3", "C4"),
-        help="widths of the models (as `driveguard train --channels`)",
+        "--channels", **WIDTHS, default=RESTORER_CHANNELS, help="widths of the models (as `driveguard train`)"
     )
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("bench", help="restoration frames/s for every model and the filters")
@@ -449,11 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--channels",
-        type=positive_int,
-        nargs=4,
-        default=field_default(TrainConfig, "channels"),
-        metavar=("C1", "C2", "C3", "C4"),
-        help="widths of the restorers timed (as `driveguard train --channels`)",
+        **WIDTHS,
+        default=RESTORER_CHANNELS,
+        help="widths of the restorers timed (as `driveguard train`)",
     )
     p.add_argument("--run", metavar="RUN_DIR", help="the restorer of --env (a `driveguard train` run)")
     p.add_argument("--onnx", metavar="FILE.onnx", help="or an exported restorer, on ONNX Runtime")

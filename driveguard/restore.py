@@ -120,7 +120,7 @@ def _batch(image: np.ndarray) -> np.ndarray:
 
 class TorchRestorer:
     """A run folder's restorer (best.pt, else last.pt) on torch. On the CPU it runs in
-    channels-last memory, as training does: 3.5x the frames/s of STAE at 512x256 there."""
+    channels-last memory, as training does: 1.6x the frames/s of STAE at 512x256 there."""
 
     def __init__(self, run: str | Path, device: str = "cpu") -> None:
         import torch  # noqa: PLC0415 - the ONNX path runs without torch

@@ -396,8 +396,8 @@ def train(
                 f"use --model {ckpt['model_name']}, or another --out"
             )
         cfg = resumed_config(config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE, named)
-    widths = model_args(ckpt) if ckpt else {"stem": cfg.stem, "channels": cfg.channels}
-    model = get_model(cfg.model, **widths).to(device)
+    built_with = model_args(ckpt) if ckpt else {"stem": cfg.stem, "channels": cfg.channels}
+    model = get_model(cfg.model, **built_with).to(device)
     if device.type == "cpu":
         model = model.to(memory_format=torch.channels_last)
     net = model

@@ -21,14 +21,11 @@ class HelpFormatter(argparse.HelpFormatter):
             return text
         if default is argparse.SUPPRESS or "default" in text:
             return text
-        if isinstance(default, tuple):  # values given one by one, a WxH size of ints, a LO,HI range
-            sep = (
-                " "
-                if isinstance(action.nargs, int)
-                else "x"
-                if all(isinstance(v, int) for v in default)
-                else ","
-            )
+        if isinstance(default, tuple):
+            if isinstance(action.nargs, int):  # values typed one by one, as --channels 24 48 96 192
+                sep = " "
+            else:  # a WxH size of ints, else a LO,HI range
+                sep = "x" if all(isinstance(v, int) for v in default) else ","
             default = sep.join(map(str, default))
         return f"{text} (default: {str(default).replace('%', '%%')})"
 
