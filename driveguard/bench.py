@@ -92,7 +92,7 @@ def run_bench(
 
 
 def _onnx_runtime(
-    width: int, height: int, repeats: int, channels: tuple[int, ...] = CHANNELS
+    width: int, height: int, repeats: int, channels: tuple[int, ...]
 ) -> tuple[dict[str, float], dict[str, float]]:
     """The rows of STAE at batch 1, and of the attack detector at batch 1 and 8, on ONNX
     Runtime, exported from the same (untrained) weights as the torch rows."""

@@ -126,13 +126,13 @@ class TorchRestorer:
         import torch  # noqa: PLC0415 - the ONNX path runs without torch
 
         from driveguard.loop import pick_device  # noqa: PLC0415 - as torch
-        from driveguard.train import load_restorer  # noqa: PLC0415 - as torch
+        from driveguard.train import load_restorer, memory_format  # noqa: PLC0415 - as torch
 
         self.torch = torch
         self.device = pick_device(device)
         self.name, self.model, self.attacks = load_restorer(Path(run), self.device)
         self.temporal = self.model.temporal
-        self.memory = torch.channels_last if self.device.type == "cpu" else torch.contiguous_format
+        self.memory = memory_format(self.device)
         self.model = self.model.to(memory_format=self.memory)
 
     def _tensor(self, image: np.ndarray):

@@ -194,8 +194,14 @@ def config_from_checkpoint(ckpt: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**{k: v for k, v in saved.items() if k in known})
 
 
+def memory_format(device: torch.device) -> torch.memory_format:
+    """Where the restorers' tensors live: channels-last on the CPU (its convolutions are faster
+    so), contiguous elsewhere."""
+    return torch.channels_last if device.type == "cpu" else torch.contiguous_format
+
+
 def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
-    memory = torch.channels_last if device.type == "cpu" else torch.contiguous_format
+    memory = memory_format(device)
     return {k: v.to(device, memory_format=memory) if v.ndim == 4 else v.to(device) for k, v in batch.items()}
 
 
@@ -397,9 +403,7 @@ def train(
             )
         cfg = resumed_config(config_from_checkpoint(ckpt), cfg, RESUME_MAY_CHANGE, named)
     built_with = model_args(ckpt) if ckpt else {"stem": cfg.stem, "channels": cfg.channels}
-    model = get_model(cfg.model, **built_with).to(device)
-    if device.type == "cpu":
-        model = model.to(memory_format=torch.channels_last)
+    model = get_model(cfg.model, **built_with).to(device, memory_format=memory_format(device))
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(
