@@ -65,6 +65,9 @@ def run_bench(
         "malloc": _malloc(),
         "frames_per_s": {},
     }
+    # ONNX Runtime's sessions are made first, and their rows timed in the same rounds as the
+    # torch rows of the same model, so that the two are compared on the same minutes
+    onnx_calls = _onnx_runtime_calls(width, height, channels)
     calls = {}
     for name in MODELS:
         model = get_model(name, channels=channels).eval().to(memory_format=torch.channels_last)
@@ -72,16 +75,17 @@ def run_bench(
             x = torch.rand(batch, 3, height, width).to(memory_format=torch.channels_last)
             prev = x if model.temporal else None
             calls[f"{name} b{batch}"] = (lambda m=model, x=x, p=prev: m(x, p), batch, 1)
+            if f"{name} b{batch} ort" in onnx_calls:
+                calls[f"{name} b{batch} ort"] = onnx_calls[f"{name} b{batch} ort"]
     result["frames_per_s"].update(_rates(calls, repeats))
-    stae_ort, detector_ort = _onnx_runtime(width, height, repeats, channels)
-    result["frames_per_s"].update(stae_ort)
     detector = DetectorGraph(Detector().eval())  # as load_detector gives it
     calls = {}
     for batch in (1, 8):
         x = torch.rand(batch, 3, height, width)
         calls[f"detector b{batch}"] = (lambda d=detector, x=x: d(x), batch, 4)
+        if f"detector b{batch} ort" in onnx_calls:
+            calls[f"detector b{batch} ort"] = onnx_calls[f"detector b{batch} ort"]
     result["frames_per_s"].update(_rates(calls, repeats))
-    result["frames_per_s"].update(detector_ort)
     img = (np.random.default_rng(0).random((height, width, 3)) * 255).astype(np.uint8)
     filters = {
         "median 3x3": (lambda: cv2.medianBlur(img, 3), 1, 4),
@@ -91,15 +95,16 @@ def run_bench(
     return result
 
 
-def _onnx_runtime(
-    width: int, height: int, repeats: int, channels: tuple[int, ...]
-) -> tuple[dict[str, float], dict[str, float]]:
-    """The rows of STAE at batch 1, and of the attack detector at batch 1 and 8, on ONNX
-    Runtime, exported from the same (untrained) weights as the torch rows."""
+def _onnx_runtime_calls(
+    width: int, height: int, channels: tuple[int, ...]
+) -> dict[str, tuple[Callable[[], object], int, int]]:
+    """`_rates`' calls of STAE at batch 1, and of the attack detector at batch 1 and 8, on ONNX
+    Runtime, exported from untrained weights as the torch rows are; none without the onnx
+    extra."""
     try:
         import onnxruntime as ort  # noqa: PLC0415 - ONNX Runtime is an optional extra
     except ImportError:
-        return {}, {}
+        return {}
     from driveguard.restore import export_detector, export_model  # noqa: PLC0415 - needs the onnx extra
 
     options = ort.SessionOptions()
@@ -112,18 +117,11 @@ def _onnx_runtime(
             for name in ("stae", "detector")
         )
     x = np.random.default_rng(0).random((8, 3, height, width), dtype=np.float32)
-    stae_rate = _rates(
-        {"stae b1 ort": (lambda: stae.run(None, {"frame": x[:1], "previous": x[:1]}), 1, 1)}, repeats
-    )
-    detector_calls = {}
+    calls = {"stae b1 ort": (lambda: stae.run(None, {"frame": x[:1], "previous": x[:1]}), 1, 1)}
     for batch in (1, 8):
         frames = np.ascontiguousarray(x[:batch])
-        detector_calls[f"detector b{batch} ort"] = (
-            lambda f=frames: detector.run(None, {"frame": f}),
-            batch,
-            4,
-        )
-    return stae_rate, _rates(detector_calls, repeats)
+        calls[f"detector b{batch} ort"] = (lambda f=frames: detector.run(None, {"frame": f}), batch, 4)
+    return calls
 
 
 def format_report(result: dict) -> str:

@@ -204,6 +204,22 @@ def test_bench_times_its_rows_in_interleaved_rounds():
     assert set(seconds) == {"a", "b"} and all(s >= 0 for s in seconds.values())
 
 
+
+def test_bench_times_onnx_runtime_in_the_rounds_of_the_same_torch_model(monkeypatch):
+    from driveguard import bench
+
+    timed_together, rates = [], bench._rates
+
+    def recording(calls, rounds):
+        timed_together.append(set(calls))
+        return rates(calls, rounds)
+
+    monkeypatch.setattr(bench, "_rates", recording)
+    bench.run_bench(64, 32, repeats=1, channels=(8, 16, 24, 32))
+    restorers = next(keys for keys in timed_together if "stae b1" in keys)
+    detectors = next(keys for keys in timed_together if "detector b1" in keys)
+    assert "stae b1 ort" in restorers and {"detector b1 ort", "detector b8 ort"} <= detectors
+
 def test_restore_draws_each_panels_segmentation_under_it(runs, tmp_path, capsys):
     from driveguard.segment import SegConfig, load_segnet, predict, train_seg
     from simdata.classes import colorize
