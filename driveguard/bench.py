@@ -27,19 +27,32 @@ def _malloc() -> str:
     return "keep" if keep_freed_memory() else "system"
 
 
-def _time(calls: dict[str, tuple[Callable[[], object], int]], rounds: int) -> dict[str, float]:
+# Untimed calls before a row's timed ones: at least 3, and for at least this long. After a row
+# of the other runtime its thread pool is still spinning for a few milliseconds (GNU OpenMP's
+# under torch spins 300,000 times before it sleeps, ONNX Runtime's likewise), and a row timed
+# then would share the two cores with it (the attack detector's 0.6 ms on ONNX Runtime came out
+# at a third of its rate beside torch's rows).
+WARM_S = 0.05
+
+
+def _time(
+    calls: dict[str, tuple[Callable[[], object], int]], rounds: int, warm_s: float = WARM_S
+) -> dict[str, float]:
     """Seconds a call of each of `calls` (key: (function, calls timed per round)) takes, the
     median over `rounds` rounds. Each round runs every function in turn, so that a change in
     the machine's speed (this kind of machine drifts by 2x within minutes) falls on all of them
     alike and none is favoured by when it ran (timed one after another, the first model came
-    out at a third of its speed). Each function runs 3 times untimed before its timed calls:
-    after another model or batch size the first calls are slower (caches, thread pools,
-    buffers of another size), as they are not in a stream of frames."""
+    out at a third of its speed). Each function runs untimed before its timed calls, at least 3
+    times and for at least `warm_s` seconds: after another model or batch size the first calls
+    are slower (caches, thread pools spinning or asleep, buffers of another size), as they are
+    not in a stream of frames."""
     times: dict[str, list[float]] = {key: [] for key in calls}
     for _ in range(rounds):
         for key, (fn, n) in calls.items():
-            for _ in range(3):
+            warm_until, warm_calls = time.perf_counter() + warm_s, 0
+            while warm_calls < 3 or time.perf_counter() < warm_until:
                 fn()
+                warm_calls += 1
             t0 = time.perf_counter()
             for _ in range(n):
                 fn()

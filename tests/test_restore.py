@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+import time
 
 import cv2
 import numpy as np
@@ -198,10 +199,27 @@ def test_bench_times_its_rows_in_interleaved_rounds():
     from driveguard.bench import _time
 
     order = []
-    seconds = _time({"a": (lambda: order.append("a"), 1), "b": (lambda: order.append("b"), 2)}, rounds=2)
+    calls = {"a": (lambda: order.append("a"), 1), "b": (lambda: order.append("b"), 2)}
+    seconds = _time(calls, rounds=2, warm_s=0)
     # every round runs each row in turn: three untimed calls, then its timed ones
     assert order == (["a"] * 4 + ["b"] * 5) * 2
     assert set(seconds) == {"a", "b"} and all(s >= 0 for s in seconds.values())
+
+
+def test_bench_warms_each_row_up_for_a_while_before_timing_it():
+    from driveguard.bench import _time
+
+    order = []
+
+    def slow():
+        order.append("slow")
+        time.sleep(0.01)
+
+    _time({"slow": (slow, 1), "fast": (lambda: order.append("fast"), 1)}, rounds=1, warm_s=0.05)
+    # untimed calls of at least 0.01 s each until 0.05 s have passed (3 at the least, 5 at the
+    # most), then one timed; the fast row is called far more than 3 times in its 0.05 s
+    assert 4 <= order.count("slow") <= 6 and order.count("fast") > 10
+    assert order.index("fast") == order.count("slow")  # all of a row's calls before the next row
 
 
 
