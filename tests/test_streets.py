@@ -38,7 +38,7 @@ def test_every_vehicle_kind_fits_its_box(kind):
 def test_wheels_are_closed_so_no_road_shows_through_them(kind):
     # a face is culled from behind: an open tyre end shows what lies beyond the wheel, in
     # colour and in the labels
-    tyres = actors.vehicle_shape(kind, *KIND_SIZES[kind])["tyre"].arrays()
+    tyres = actors.vehicle_shape(kind, *KIND_SIZES[kind])["rubber"].arrays()
     mesh = trimesh.Trimesh(tyres["positions"], tyres["faces"], process=True)
     assert mesh.is_watertight
 
@@ -46,7 +46,7 @@ def test_wheels_are_closed_so_no_road_shows_through_them(kind):
 @pytest.mark.parametrize("kind", ["bus", "truck"])
 def test_buses_and_trucks_have_glass_wheels_under_arches_and_lamps(kind):
     parts = actors.vehicle_shape(kind, *KIND_SIZES[kind])
-    for name in ("glass", "tyre", "headlight", "taillight"):
+    for name in ("glass", "rubber", "headlight", "taillight"):
         assert not parts[name].empty, name
     body = parts["body"].arrays()["positions"]
     length, _, height = KIND_SIZES[kind]
@@ -55,8 +55,8 @@ def test_buses_and_trucks_have_glass_wheels_under_arches_and_lamps(kind):
     low = body[body[:, 2] < -height / 2.0 + 1.1]
     assert len(np.unique(np.round(low[:, 0], 2))) > 6
     # the front wheels sit under the body, inside the box's ends
-    tyre = parts["tyre"].arrays()["positions"]  # the truck's bumper and chassis are rubber-dark too
-    wheel_x = tyre[tyre[:, 2] < -height / 2.0 + 0.3, 0]
+    rubber = parts["rubber"].arrays()["positions"]  # the tyres, and the truck's bumper and chassis
+    wheel_x = rubber[rubber[:, 2] < -height / 2.0 + 0.3, 0]
     assert wheel_x.max() < length / 2.0 - 0.5 and wheel_x.min() > -length / 2.0 + 0.5
 
 

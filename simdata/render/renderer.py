@@ -322,7 +322,7 @@ class Renderer:
                 {
                     "body": "paint",
                     "glass": "glass",
-                    "tyre": "tyre",
+                    "rubber": "tyre",
                     "headlight": "headlight",
                     "taillight": "taillight",
                     "shadow": "tyre",

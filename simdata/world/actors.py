@@ -1,9 +1,10 @@
 """Procedural shapes of moving actors: cars, vans, buses, trucks and pedestrians.
 
 Each shape is a few MeshData parts keyed by what the renderer colours separately (body
-paint, glass, tyres, head and tail lights; shirt, trousers, skin). Vehicles are built
-around their box centre with x forward, y left, z up, so they are posed straight from a
-traffic snapshot; pedestrians stand on their origin.
+paint, glass, rubber: the tyres and a truck's bumper, grille and chassis, head and tail
+lights; shirt, trousers, skin). Vehicles are built around their box centre with x forward,
+y left, z up, so they are posed straight from a traffic snapshot; pedestrians stand on their
+origin.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from simdata.world.geometry import (
     transform,
 )
 
-VEHICLE_PARTS = ("body", "glass", "tyre", "headlight", "taillight", "shadow", "rider", "skin")
+VEHICLE_PARTS = ("body", "glass", "rubber", "headlight", "taillight", "shadow", "rider", "skin")
 TWO_WHEELERS = ("bicycle", "motorcycle")
 VEHICLE_KINDS = ("passenger", "van", "bus", "truck", *TWO_WHEELERS)
 PERSON_PARTS = ("shirt", "trousers", "skin")
@@ -164,7 +165,7 @@ def _wheels_and_shadow(
     bottom = -H / 2.0
     for side in (-1, 1):
         for x in axles:
-            _wheel(parts["tyre"], x, side * track, bottom + radius, radius, width)
+            _wheel(parts["rubber"], x, side * track, bottom + radius, radius, width)
     add_box(parts["shadow"], (0.0, 0.0, bottom + 0.02), (L * 0.96, W * 0.96, 0.02))
 
 
@@ -379,12 +380,12 @@ def _truck_body(parts: dict[str, MeshData], L: float, W: float, H: float) -> Non
         (L / 2.0 - 1.15, screen_foot + 0.05),
     ]
     _extrude_side(parts["glass"], glass, body_w + 0.02)
-    add_box(parts["tyre"], (L / 2.0 - 0.01, 0.0, bottom + 0.62), (0.03, body_w - 0.1, 0.3))  # bumper
-    add_box(parts["tyre"], (L / 2.0 - 0.01, 0.0, bottom + 1.2), (0.03, body_w - 0.6, 0.45))  # grille
+    add_box(parts["rubber"], (L / 2.0 - 0.01, 0.0, bottom + 0.62), (0.03, body_w - 0.1, 0.3))  # bumper
+    add_box(parts["rubber"], (L / 2.0 - 0.01, 0.0, bottom + 1.2), (0.03, body_w - 0.6, 0.45))  # grille
     # the chassis under the cargo box, and the box itself (a gap behind the cab)
     box_front = x_back - 0.15
     add_box(
-        parts["tyre"],
+        parts["rubber"],
         ((box_front - L / 2.0) / 2.0 + 0.2, 0.0, bottom + 0.85),
         (box_front + L / 2.0 - 0.4, 1.0, 0.3),
     )
@@ -411,9 +412,9 @@ def _two_wheeler(kind: str, length_m: float, width_m: float, height_m: float) ->
     r = 0.3 if motor else 0.34
     for x in (L / 2.0 - r, -(L / 2.0 - r)):
         if motor:
-            _wheel(parts["tyre"], x, 0.0, bottom + r, r, 0.12)
+            _wheel(parts["rubber"], x, 0.0, bottom + r, r, 0.12)
         else:
-            _ring(parts["tyre"], x, bottom + r, r, 0.05, 0.05)
+            _ring(parts["rubber"], x, bottom + r, r, 0.05, 0.05)
     seat_z = bottom + (0.8 if motor else 0.95)
     if motor:
         add_box(parts["body"], (0.05, 0.0, bottom + 0.55), (L * 0.5, 0.32, 0.4))  # engine and tank
