@@ -31,7 +31,7 @@ def _malloc() -> str:
 # of the other runtime its thread pool is still spinning for a few milliseconds (GNU OpenMP's
 # under torch spins 300,000 times before it sleeps, ONNX Runtime's likewise), and a row timed
 # then would share the two cores with it (the attack detector's 0.6 ms on ONNX Runtime came out
-# at a third of its rate beside torch's rows).
+# at a third to a half of its rate beside torch's rows).
 WARM_S = 0.05
 
 
