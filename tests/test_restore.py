@@ -222,7 +222,6 @@ def test_bench_warms_each_row_up_for_a_while_before_timing_it():
     assert order.index("fast") == order.count("slow")  # all of a row's calls before the next row
 
 
-
 def test_bench_times_onnx_runtime_in_the_rounds_of_the_same_torch_model(monkeypatch):
     from driveguard import bench
 
@@ -237,6 +236,7 @@ def test_bench_times_onnx_runtime_in_the_rounds_of_the_same_torch_model(monkeypa
     restorers = next(keys for keys in timed_together if "stae b1" in keys)
     detectors = next(keys for keys in timed_together if "detector b1" in keys)
     assert "stae b1 ort" in restorers and {"detector b1 ort", "detector b8 ort"} <= detectors
+
 
 def test_restore_draws_each_panels_segmentation_under_it(runs, tmp_path, capsys):
     from driveguard.segment import SegConfig, load_segnet, predict, train_seg
